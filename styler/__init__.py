@@ -1,0 +1,20 @@
+"""styler: physics-validated emotional motion styling for a 9-DOF robot arm."""
+
+from styler.arm import CATEGORIES, JOINTS, Arm, load_arm
+from styler.errors import InputError
+from styler.servos import SERVOS, Servo
+from styler.trajectory import Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CATEGORIES",
+    "JOINTS",
+    "SERVOS",
+    "Arm",
+    "InputError",
+    "Servo",
+    "Trajectory",
+    "__version__",
+    "load_arm",
+]
