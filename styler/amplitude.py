@@ -1,0 +1,71 @@
+"""The spatial amplitude transform: how far each joint group swings from its period's chord.
+
+For category i and a basic period with time normalised to t ∈ [0, 1], the chord is the straight
+line θ(0)(1 − t) + θ(1)t between the period's start and end pose, and
+
+    d = max_t ‖θ(t) − chord(t)‖        (method.md, eq. 5; Euclidean over the category's joints)
+
+Applying a ratio r = d_E/d_N to a new motion: θ_gen = chord + r·(θ − chord) (eq. 6), with the
+chord through the *new* motion's own period endpoints, so every period keeps its start and end
+pose and the styled motion stays continuous. Blends and intensity multiply ratios as powers:
+r = Π_e r_e^w_e (intensity 0 gives 1, never a negative ratio).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from styler.arm import CATEGORIES, CATEGORY_INDEX
+
+MIN_AMPLITUDE = 1e-3
+"""Chord deviation (rad) below which a category counts as still: its ratio is 1."""
+
+
+def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """Per frame, the chord of its basic period: the straight line between period endpoints."""
+    period = np.clip(np.searchsorted(bounds, np.arange(len(times)), side="right") - 1,
+                     0, len(bounds) - 2)
+    a, b = bounds[period], bounds[period + 1]
+    t = (times - times[a]) / (times[b] - times[a])
+    return positions[a] * (1 - t)[:, None] + positions[b] * t[:, None]
+
+
+def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """d per (period, category): the largest distance from the period's chord (rad)."""
+    off = positions - chords(times, positions, bounds)
+    out = np.zeros((len(bounds) - 1, len(CATEGORIES)))
+    for c, idx in enumerate(CATEGORY_INDEX.values()):
+        dist = np.linalg.norm(off[:, idx], axis=1)
+        out[:, c] = np.maximum.reduceat(dist, bounds[:-1])[: len(bounds) - 1]
+    return out
+
+
+def ratios(d_neutral: Mapping[str, float], d_emotional: Mapping[str, float]) -> dict[str, float]:
+    """d_E/d_N per category; 1 where the neutral category does not move (d_N ≈ 0)."""
+    return {
+        c: (d_emotional[c] / d_neutral[c] if d_neutral[c] > MIN_AMPLITUDE else 1.0)
+        for c in CATEGORIES
+    }
+
+
+def blend_ratios(terms: Sequence[tuple[Mapping[str, float], float]]) -> dict[str, float]:
+    """Combine weighted ratio sets as Π r^w per category."""
+    return {
+        c: float(np.exp(sum(w * np.log(max(r[c], 1e-9)) for r, w in terms))) for c in CATEGORIES
+    }
+
+
+def scale(
+    times: np.ndarray,
+    positions: np.ndarray,
+    bounds: np.ndarray,
+    category_ratio: Mapping[str, float],
+) -> np.ndarray:
+    """Positions with each category's deviation from its period chord scaled by its ratio."""
+    chord = chords(times, positions, bounds)
+    gain = np.ones(positions.shape[1])
+    for c, idx in CATEGORY_INDEX.items():
+        gain[idx] = category_ratio.get(c, 1.0)
+    return chord + (positions - chord) * gain

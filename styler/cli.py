@@ -1,0 +1,291 @@
+"""The `styler` command: parse arguments, call the Python API, print, set the exit status.
+
+Exit status: 0 ok, 1 infeasible or a fault, 2 bad input or usage (one line, no traceback
+unless --debug), 130 after Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from styler import __version__
+from styler.errors import InputError
+
+EXAMPLES = {
+    "learn": "styler learn bye_normal.bvh bye_angry.bvh -o angry.json --name angry "
+             "--attribution 'captures: Bandai Namco Research Motion Dataset, CC BY-NC 4.0'",
+    "apply": "styler apply angry knock -o angry_knock.csv --intensity 0.8",
+    "import-bvh": "styler import-bvh dataset-1_bye_normal_001.bvh -o bye.json",
+    "plot": "styler plot angry knock -o knock.png --joints shoulder_flex,elbow_flex",
+    "play": "styler play angry knock --sim",
+    "check": "styler check angry knock --json",
+    "list": "styler list --json",
+}
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line usage errors (exit 2)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas: {text!r}")
+
+
+def _parts(text: str) -> tuple[str, ...]:
+    return tuple(p.strip() for p in text.split(",") if p.strip())
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+# --- commands -----------------------------------------------------------------------------
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    from styler.formats import read_trajectory, write_transform
+    from styler.periods import Segmentation
+    from styler.transform import LearnSettings, Provenance, Source, learn
+
+    neutral = read_trajectory(args.neutral, side=args.side)
+    emotional = read_trajectory(args.emotional, side=args.side)
+    if args.boundaries_neutral is not None:
+        neutral = neutral.replace(boundaries=args.boundaries_neutral)
+    if args.boundaries_emotional is not None:
+        emotional = emotional.replace(boundaries=args.boundaries_emotional)
+    sources = tuple(Source(role, Path(p).name, _sha256(Path(p)))
+                    for role, p in (("neutral", args.neutral), ("emotional", args.emotional)))
+    settings = LearnSettings(Segmentation(mode=args.segment), args.amplitude_source)
+    name = args.name or Path(args.output).stem
+    transform = learn(
+        neutral, emotional, name=name, settings=settings, description=args.description,
+        provenance=Provenance(sources, __version__, args.attribution, args.license,
+                              " ".join(["styler", *map(str, args.argv)])),
+    )
+    write_transform(transform, args.output)
+    ratio = ", ".join(f"{c} {r:.2f}" for c, r in transform.amplitude_ratio.items())
+    print(f"{args.output}: {name}: duration ratio {transform.duration_ratio:.2f}, "
+          f"amplitude ratios {ratio}")
+    return 0
+
+
+def _styled(args: argparse.Namespace, library=None):
+    """The neutral gesture, the blend and the styled trajectory named by EMOTION GESTURE."""
+    from styler.library import Library
+    from styler.transform import style
+
+    library = library or Library()
+    neutral = library.gesture(args.gesture)
+    if getattr(args, "boundaries", None) is not None:
+        neutral = neutral.replace(boundaries=args.boundaries)
+    blend = library.blend(args.emotion)
+    styled = style(neutral, blend, args.intensity, parts=args.parts, speed_mode=args.speed_mode,
+                   rate=getattr(args, "rate", None))
+    return neutral, blend, styled
+
+
+def cmd_apply(args: argparse.Namespace) -> int:
+    from styler.formats import write_trajectory
+
+    _, blend, styled = _styled(args)
+    write_trajectory(styled, args.output)
+    print(f"{args.output}: {blend.name} at intensity {args.intensity:g}, "
+          f"{styled.duration:.2f} s, {len(styled)} frames")
+    return 0
+
+
+def cmd_import_bvh(args: argparse.Namespace) -> int:
+    from styler.formats import write_trajectory
+    from styler.mocap import import_bvh
+
+    traj = import_bvh(args.bvh, side=args.side)
+    write_trajectory(traj, args.output)
+    print(f"{args.output}: {len(traj)} frames at {traj.rate:g} Hz ({traj.duration:.2f} s), "
+          f"{args.side} arm")
+    return 0
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from styler.formats import read_trajectory
+    from styler.plot import plot_angles
+
+    neutral, blend, styled = _styled(args)
+    reference = read_trajectory(args.reference, side=args.side) if args.reference else None
+    torque = None
+    if args.torque:
+        from styler.check import required_torques
+
+        torque = required_torques(styled)
+    plot_angles(args.output, neutral, styled, reference, joints=args.joints, torque=torque,
+                title=f"{blend.name} {args.gesture}")
+    print(f"{args.output}: written")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    from styler.library import Library
+
+    library = Library()
+    gestures = {}
+    for name in library.gesture_names():
+        g = library.gesture(name)
+        gestures[name] = {"description": g.metadata.get("description", ""),
+                          "duration": round(g.duration, 3)}
+    emotions = {"neutral": {"description": "the identity: the gesture as authored"}}
+    for name in library.emotion_names()[1:]:
+        e = library.emotion(name)
+        emotions[name] = {"description": e.description,
+                          "duration_ratio": round(e.duration_ratio, 3)}
+    if args.json:
+        print(json.dumps({"gestures": gestures, "emotions": emotions}, indent=1))
+        return 0
+    print("gestures:")
+    for name, g in gestures.items():
+        print(f"  {name:<12} {g['duration']:5.2f} s  {g['description']}")
+    print("emotions:")
+    for name, e in emotions.items():
+        print(f"  {name:<14} {e['description']}")
+    return 0
+
+
+def cmd_not_built(what: str, issue: int) -> Callable[[argparse.Namespace], int]:
+    def run(args: argparse.Namespace) -> int:
+        print(f"styler: {what} is not built yet (issue {issue}); nothing was run.",
+              file=sys.stderr)
+        return 2
+
+    return run
+
+
+# --- parser -------------------------------------------------------------------------------
+
+
+def _add_style_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("emotion", metavar="EMOTION",
+                   help="emotion name, transform file, neutral, or a blend angry@0.6+tired@0.4")
+    p.add_argument("gesture", metavar="GESTURE", help="gesture name or trajectory/gesture file")
+    p.add_argument("--intensity", type=float, default=1.0,
+                   help="0 neutral, 1 learned emotion, up to 2 extrapolates (default 1)")
+    p.add_argument("--parts", type=_parts, default=("speed", "amplitude"),
+                   help="comma-separated parts to apply: speed,amplitude (default both)")
+    p.add_argument("--speed-mode", choices=("ratio", "replace"), default="ratio",
+                   help="substitute the frame distribution by ratio (default) or replace it")
+    p.add_argument("--boundaries", type=_floats, default=None,
+                   help="basic-period boundary times of the gesture, seconds: 0.8,1.6")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(prog="styler", description="Physics-validated emotional motion styling "
+                    "for a 9-DOF robot arm.")
+    parser.add_argument("--version", action="version", version=f"styler {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+
+    def command(name: str, help: str, fn) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help, description=help,
+                           epilog=f"example: {EXAMPLES[name]}" if name in EXAMPLES else None)
+        p.set_defaults(fn=fn)
+        return p
+
+    p = command("learn", "learn an emotional transform from a neutral and an emotional capture",
+                cmd_learn)
+    p.add_argument("neutral", metavar="NEUTRAL", help="neutral take (.bvh, .json or .csv)")
+    p.add_argument("emotional", metavar="EMOTIONAL", help="emotional take of the same action")
+    p.add_argument("-o", "--output", required=True, help="transform file to write (.json)")
+    p.add_argument("--name", help="emotion name (default: the output file's stem)")
+    p.add_argument("--description", default="", help="one-line description")
+    p.add_argument("--attribution", default="", help="attribution text for the captures")
+    p.add_argument("--license", default="", help="licence of the captures")
+    p.add_argument("--side", choices=("right", "left"), default="right",
+                   help="arm of a BVH skeleton to retarget (left is mirrored)")
+    p.add_argument("--segment", choices=("speed", "extremum"), default="speed",
+                   help="basic periods at wrist speed minima (default) or joint extrema")
+    p.add_argument("--amplitude-source", choices=("mean", "longest"), default="mean",
+                   help="amplitude ratio from the mean over periods (default) or the longest")
+    p.add_argument("--boundaries-neutral", type=_floats, default=None,
+                   help="basic-period boundaries of the neutral take, seconds")
+    p.add_argument("--boundaries-emotional", type=_floats, default=None,
+                   help="basic-period boundaries of the emotional take, seconds")
+
+    p = command("apply", "apply an emotion to a gesture and write the styled trajectory",
+                cmd_apply)
+    _add_style_args(p)
+    p.add_argument("-o", "--output", required=True, help="output trajectory (.json or .csv)")
+    p.add_argument("--rate", type=float, default=None, help="output frame rate, Hz")
+
+    p = command("import-bvh", "retarget a BVH capture's arm to the 9 joint angles",
+                cmd_import_bvh)
+    p.add_argument("bvh", metavar="FILE.bvh")
+    p.add_argument("-o", "--output", required=True, help="output trajectory (.json or .csv)")
+    p.add_argument("--side", choices=("right", "left"), default="right",
+                   help="which arm (left is mirrored onto the right-arm model)")
+
+    p = command("plot", "plot joint angles of neutral, styled and a captured reference (PNG)",
+                cmd_plot)
+    _add_style_args(p)
+    p.add_argument("-o", "--output", required=True, help="PNG file to write")
+    p.add_argument("--reference", help="captured emotional take to compare with")
+    p.add_argument("--side", choices=("right", "left"), default="right",
+                   help="arm of a BVH reference")
+    p.add_argument("--joints", type=_parts, default=("shoulder_flex", "elbow_flex"),
+                   help="comma-separated joints to plot")
+    p.add_argument("--torque", action="store_true",
+                   help="add required torque vs the servo's band per joint")
+
+    p = command("list", "list the gestures and emotions in the library", cmd_list)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+
+    p = command("check", "check a styled gesture in MuJoCo against the arm and its servos",
+                cmd_not_built("the physics check", 3))
+    _add_style_args(p)
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--fix", action="store_true")
+
+    p = command("play", "style, check and play a gesture in simulation (--sim) or on the arm",
+                cmd_not_built("playback (it needs the physics check)", 3))
+    _add_style_args(p)
+    p.add_argument("--sim", action="store_true")
+    p.add_argument("--hw", action="store_true")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `styler` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.argv = argv
+    if not getattr(args, "fn", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.fn(args)
+    except KeyboardInterrupt:
+        print("styler: interrupted", file=sys.stderr)
+        return 130
+    except (InputError, OSError) as e:
+        if args.debug:
+            raise
+        message = e.message if isinstance(e, InputError) else _os_message(e)
+        print(f"styler: error: {message}", file=sys.stderr)
+        return 2
+
+
+def _os_message(e: OSError) -> str:
+    where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+    return f"{where}{e.strerror or e}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

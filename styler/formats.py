@@ -1,0 +1,317 @@
+"""Files: trajectories as JSON or CSV, transforms as JSON (versioned schemas), atomic writes.
+
+Trajectory JSON (`"format": "styler.trajectory"`, version 1):
+    {"format": "styler.trajectory", "version": 1, "joints": [9 names],
+     "times": [s, ...], "positions": [[rad x 9], ...],
+     "boundaries": [s, ...] (optional), "metadata": {...} (optional)}
+Trajectory CSV: header `time,<the 9 joint names>` (any column order), seconds and radians;
+lines starting with `#` are comments.
+Transform JSON (`"format": "styler.transform"`, version 1): see `transform_to_dict`.
+The extension picks the format (.json, .csv; .bvh is read through styler.mocap).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from styler.arm import CATEGORIES, JOINTS
+from styler.errors import InputError
+from styler.periods import Segmentation
+from styler.speed import SpeedTemplate
+from styler.trajectory import Trajectory
+from styler.transform import LearnSettings, Provenance, Source, Transform
+
+TRAJECTORY_FORMAT = "styler.trajectory"
+TRANSFORM_FORMAT = "styler.transform"
+VERSION = 1
+
+
+def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str) -> Path:
+    """Write text to `path` through a temporary file in the same folder, then rename.
+
+    A failure leaves the previous file (or no file) in place, never a half-written one.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            if isinstance(write, str):
+                f.write(write)
+            else:
+                write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _read_json(path: Path, expected: str) -> dict[str, Any]:
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError("file not found", source=str(path)) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InputError(f"not valid JSON ({e})", source=str(path)) from None
+    if not isinstance(doc, dict) or doc.get("format") != expected:
+        raise InputError(f"not a {expected} file (\"format\" should be {expected!r})",
+                         source=str(path), field="format")
+    if doc.get("version") != VERSION:
+        raise InputError(f"unsupported version {doc.get('version')!r} (this styler reads "
+                         f"{VERSION})", source=str(path), field="version")
+    return doc
+
+
+def _field(doc: dict[str, Any], key: str, source: str) -> Any:
+    if key not in doc:
+        raise InputError("missing", source=source, field=key)
+    return doc[key]
+
+
+# --- trajectories -------------------------------------------------------------------------
+
+
+def trajectory_to_dict(traj: Trajectory) -> dict[str, Any]:
+    """The JSON document of a trajectory."""
+    doc: dict[str, Any] = {
+        "format": TRAJECTORY_FORMAT,
+        "version": VERSION,
+        "joints": list(JOINTS),
+        "times": [round(float(t), 9) for t in traj.times],
+        "positions": [[round(float(v), 9) for v in row] for row in traj.positions],
+    }
+    if traj.boundaries:
+        doc["boundaries"] = [round(b, 9) for b in traj.boundaries]
+    if traj.metadata:
+        doc["metadata"] = dict(traj.metadata)
+    return doc
+
+
+def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
+    """A trajectory from its JSON document; columns are reordered to the model's joint order."""
+    joints = _field(doc, "joints", source)
+    try:
+        positions = np.asarray(_field(doc, "positions", source), dtype=float)
+        times = np.asarray(_field(doc, "times", source), dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("times and positions must be numbers", source=source,
+                         field="positions") from None
+    if positions.ndim != 2 or positions.shape[1] != len(joints):
+        raise InputError(f"each row must have {len(joints)} values, one per joint",
+                         source=source, field="positions")
+    positions = _reorder(list(joints), positions, source, "joints")
+    try:
+        return Trajectory(times, positions, boundaries=doc.get("boundaries"),
+                          metadata=doc.get("metadata") or {})
+    except InputError as e:
+        raise e.at(source) from None
+
+
+def _reorder(names: list[str], values: np.ndarray, source: str, field: str) -> np.ndarray:
+    missing = [j for j in JOINTS if j not in names]
+    unknown = [j for j in names if j not in JOINTS]
+    if unknown:
+        raise InputError(f"unknown joint {unknown[0]!r} (joints: {', '.join(JOINTS)})",
+                         source=source, field=field)
+    if missing:
+        raise InputError(f"missing joint {missing[0]!r}", source=source, field=field)
+    if len(set(names)) != len(names):
+        raise InputError("a joint appears twice", source=source, field=field)
+    return values[:, [names.index(j) for j in JOINTS]]
+
+
+def trajectory_to_csv(traj: Trajectory, f: io.TextIOBase) -> None:
+    """Write `time,<joints>` rows (seconds, radians)."""
+    w = csv.writer(f, lineterminator="\n")
+    w.writerow(["time", *JOINTS])
+    for t, row in zip(traj.times, traj.positions, strict=True):
+        w.writerow([f"{t:.9g}", *(f"{v:.9g}" for v in row)])
+
+
+def trajectory_from_csv(text: str, source: str = "") -> Trajectory:
+    """A trajectory from CSV text with header `time,<the 9 joint names>`."""
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputError("empty file", source=source)
+    rows = list(csv.reader(lines))
+    header = [h.strip() for h in rows[0]]
+    if not header or header[0] != "time":
+        raise InputError("first column must be 'time'", source=source, field="header")
+    try:
+        data = np.array([[float(v) for v in r] for r in rows[1:]], dtype=float)
+    except ValueError as e:
+        line = next(i for i, r in enumerate(rows[1:], start=2) if not _numeric(r))
+        raise InputError(f"line {line}: {e}", source=source) from None
+    if data.ndim != 2 or data.shape[1] != len(header):
+        raise InputError(f"every row needs {len(header)} values", source=source)
+    positions = _reorder(header[1:], data[:, 1:], source, "header")
+    try:
+        return Trajectory(data[:, 0], positions)
+    except InputError as e:
+        raise e.at(source) from None
+
+
+def _numeric(row: list[str]) -> bool:
+    try:
+        [float(v) for v in row]
+    except ValueError:
+        return False
+    return True
+
+
+def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
+    """Read a trajectory from .json, .csv or .bvh (retargeted onto the arm)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        from styler.mocap import import_bvh
+
+        return import_bvh(path, side=side)
+    if not path.exists():
+        raise InputError("file not found", source=str(path))
+    if suffix == ".json":
+        traj = trajectory_from_dict(_read_json(path, TRAJECTORY_FORMAT), str(path))
+    elif suffix == ".csv":
+        traj = trajectory_from_csv(path.read_text(), str(path))
+    else:
+        raise InputError(f"unknown extension {suffix!r}; use .json, .csv or .bvh",
+                         source=str(path))
+    return traj.replace(metadata={"source": path.name, **traj.metadata})
+
+
+def write_trajectory(traj: Trajectory, path: str | Path) -> Path:
+    """Write a trajectory; the extension (.json or .csv) picks the format."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        return write_atomic(path, json.dumps(trajectory_to_dict(traj), indent=1) + "\n")
+    if suffix == ".csv":
+        return write_atomic(path, lambda f: trajectory_to_csv(traj, f))
+    raise InputError(f"unknown extension {suffix!r}; use .json or .csv", source=str(path))
+
+
+# --- transforms ---------------------------------------------------------------------------
+
+
+def _template_dict(t: SpeedTemplate) -> dict[str, Any]:
+    return {"rate": t.rate, "path_length": round(t.path_length, 9),
+            "duration": round(t.duration, 9), "rho": [round(float(v), 6) for v in t.rho]}
+
+
+def transform_to_dict(t: Transform) -> dict[str, Any]:
+    """The JSON document of a transform: templates, amplitudes, settings and provenance."""
+    seg = t.settings.segmentation
+    return {
+        "format": TRANSFORM_FORMAT,
+        "version": VERSION,
+        "name": t.name,
+        "description": t.description,
+        "speed": {
+            "template_period": "longest",
+            "neutral": _template_dict(t.speed_neutral),
+            "emotional": _template_dict(t.speed_emotional),
+            "duration_ratio": round(t.duration_ratio, 9),
+        },
+        "amplitude": {
+            "source": t.settings.amplitude_source,
+            "neutral": {c: round(v, 9) for c, v in t.amplitude_neutral.items()},
+            "emotional": {c: round(v, 9) for c, v in t.amplitude_emotional.items()},
+            "ratio": {c: round(v, 9) for c, v in t.amplitude_ratio.items()},
+        },
+        "settings": {"segmentation": {"mode": seg.mode, "smoothing": seg.smoothing,
+                                      "min_period": seg.min_period,
+                                      "prominence": seg.prominence, "joint": seg.joint}},
+        "provenance": {
+            "sources": [{"role": s.role, "file": s.file, "sha256": s.sha256}
+                        for s in t.provenance.sources],
+            "styler_version": t.provenance.styler_version,
+            "attribution": t.provenance.attribution,
+            "license": t.provenance.license,
+            "command": t.provenance.command,
+        },
+    }
+
+
+def _template(doc: Any, source: str, field: str) -> SpeedTemplate:
+    try:
+        rho = np.asarray(doc["rho"], dtype=float)
+        rate, length = float(doc["rate"]), float(doc["path_length"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError("needs rho (numbers), rate and path_length", source=source,
+                         field=field) from None
+    if rho.ndim != 1 or len(rho) < 2 or not np.all(np.isfinite(rho)) or np.any(rho <= 0):
+        raise InputError("rho must be a list of positive numbers", source=source, field=field)
+    if not (rate > 0 and length >= 0):
+        raise InputError("rate must be > 0 and path_length >= 0", source=source, field=field)
+    if len(rho) != 100:
+        from styler.speed import BINS
+
+        centres = (np.arange(BINS) + 0.5) / BINS
+        rho = np.interp(centres, (np.arange(len(rho)) + 0.5) / len(rho), rho)
+    return SpeedTemplate(rho, rate, length)
+
+
+def _amplitudes(doc: Any, source: str, field: str) -> dict[str, float]:
+    if not isinstance(doc, dict):
+        raise InputError("must map categories to numbers", source=source, field=field)
+    out = {}
+    for c in CATEGORIES:
+        v = doc.get(c)
+        if not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
+            raise InputError(f"{c} must be a number >= 0", source=source, field=field)
+        out[c] = float(v)
+    return out
+
+
+def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
+    """A transform from its JSON document, validated."""
+    sp, amp = _field(doc, "speed", source), _field(doc, "amplitude", source)
+    settings_doc = doc.get("settings", {}).get("segmentation", {})
+    try:
+        seg = Segmentation(**settings_doc)
+        settings = LearnSettings(seg, amp.get("source", "mean"))
+    except TypeError as e:
+        raise InputError(str(e), source=source, field="settings") from None
+    except InputError as e:
+        raise e.at(source) from None
+    prov = doc.get("provenance", {})
+    sources = tuple(Source(s.get("role", ""), s.get("file", ""), s.get("sha256", ""))
+                    for s in prov.get("sources", []))
+    return Transform(
+        name=str(_field(doc, "name", source)),
+        description=str(doc.get("description", "")),
+        speed_neutral=_template(_field(sp, "neutral", source), source, "speed.neutral"),
+        speed_emotional=_template(_field(sp, "emotional", source), source, "speed.emotional"),
+        amplitude_neutral=_amplitudes(_field(amp, "neutral", source), source,
+                                      "amplitude.neutral"),
+        amplitude_emotional=_amplitudes(_field(amp, "emotional", source), source,
+                                        "amplitude.emotional"),
+        settings=settings,
+        provenance=Provenance(sources, prov.get("styler_version", ""),
+                              prov.get("attribution", ""), prov.get("license", ""),
+                              prov.get("command", "")),
+    )
+
+
+def read_transform(path: str | Path) -> Transform:
+    """Read a transform JSON file."""
+    path = Path(path)
+    return transform_from_dict(_read_json(path, TRANSFORM_FORMAT), str(path))
+
+
+def write_transform(t: Transform, path: str | Path) -> Path:
+    """Write a transform JSON file (atomically)."""
+    path = Path(path)
+    if path.suffix.lower() != ".json":
+        raise InputError("a transform is written as .json", source=str(path))
+    return write_atomic(path, json.dumps(transform_to_dict(t), indent=1) + "\n")

@@ -1,0 +1,192 @@
+"""The speed transform: how time is spent along the wrist's path, per basic period.
+
+For one basic period of duration T, with arc length f(t) along the wrist path and normalised arc
+length ŝ = f(t)/f(T), the frame distribution ρ(ŝ) = n·dt/dŝ (n frames per second) says how many
+frames the motion spends per unit of path; ∫ρ dŝ = n·T (method.md, eqs. 1-4). A template is ρ
+on `BINS` equal bins of ŝ, taken from the longest basic period of a capture.
+
+Applying neutral→emotional templates (ρ_N, ρ_E) to a period of a new motion with its own ρ_o:
+  * "ratio" (default): ρ_new ∝ ρ_o · ρ_E/ρ_N, the new motion keeps its own timing profile;
+  * "replace": ρ_new ∝ ρ_E, the period takes the template's timing shape;
+and in both the period's duration is scaled by T_E/T_N. The result is a correspondence table:
+output frame k ↔ fractional input time x_k, at which every joint is interpolated.
+
+Numerically each input frame interval [t_i, t_i+1] is stretched by a factor F_i (the density
+ratio at its arc-length midpoint), then the period is rescaled to its new duration: so the warp is
+monotone, and exactly the identity when F ≡ 1 and the durations agree. Intensity and blends enter
+as exponents: F = Π_e (ρ_E,e/ρ_N,e)^w_e and duration factor Π_e (T_E,e/T_N,e)^w_e.
+
+Degenerate cases (finite, never NaN): a template period without path length has no timing
+shape (density ratio 1) and a duration ratio of 1; a new period without path length (a still
+pose) is only rescaled in time by the duration factor. Density ratios are clipped to
+[1/RATIO_CAP, RATIO_CAP].
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+BINS = 100
+"""Bins of normalised arc length in a template."""
+
+RATIO_CAP = 20.0
+"""Largest density ratio (and inverse) applied to one stretch of path."""
+
+MIN_PATH = 1e-4
+"""Arc length (m) below which a period counts as still."""
+
+TEMPLATE_SMOOTHING = 2.0
+"""Gaussian sigma, in bins, applied to a template's log-density (capture noise)."""
+
+SpeedMode = Literal["ratio", "replace"]
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedTemplate:
+    """Frame distribution ρ(ŝ) of one basic period: frames per unit normalised arc length."""
+
+    rho: np.ndarray  # (BINS,) frames per unit ŝ on equal bins of ŝ in [0, 1]
+    rate: float  # n: the frames per second ρ counts in
+    path_length: float  # f(T), metres; 0 for a still period
+
+    @property
+    def duration(self) -> float:
+        """T = ∫ρ dŝ / n, seconds."""
+        return float(np.mean(self.rho) / self.rate)
+
+    @property
+    def moving(self) -> bool:
+        """Whether the period has a path to distribute time along."""
+        return self.path_length > MIN_PATH
+
+    def density(self, s: np.ndarray) -> np.ndarray:
+        """Normalised distribution ρ̂ = ρ/(nT) (integrates to 1 over ŝ), evaluated at ŝ."""
+        centres = (np.arange(BINS) + 0.5) / BINS
+        return np.interp(s, centres, self.rho / np.mean(self.rho))
+
+
+def arc_length(path: np.ndarray) -> np.ndarray:
+    """Cumulative length along a (frames, 3) path, starting at 0."""
+    return np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))))
+
+
+def normalized_arc(times: np.ndarray, path: np.ndarray) -> tuple[np.ndarray, float]:
+    """ŝ per frame of a period (strictly increasing from 0 to 1) and its path length f(T).
+
+    A hold has no arc length; a vanishing share of elapsed time keeps ŝ strictly increasing
+    so its inverse is defined (ŝ does not move measurably).
+    """
+    s = arc_length(path)
+    total = float(s[-1])
+    tau = (times - times[0]) / (times[-1] - times[0])
+    eps = 1e-6
+    s_hat = (s / total if total > MIN_PATH else tau) * (1 - eps) + eps * tau
+    return s_hat, total
+
+
+def template(times: np.ndarray, path: np.ndarray, rate: float) -> SpeedTemplate:
+    """The frame distribution of one basic period from its frame times and wrist path."""
+    s_hat, total = normalized_arc(times, path)
+    duration = float(times[-1] - times[0])
+    if total <= MIN_PATH:
+        return SpeedTemplate(np.full(BINS, rate * duration), rate, 0.0)
+    edges = np.linspace(0.0, 1.0, BINS + 1)
+    tau = np.interp(edges, s_hat, (times - times[0]) / duration)
+    density = np.maximum(np.diff(tau) * BINS, 1e-9)
+    log_d = gaussian_filter1d(np.log(density), TEMPLATE_SMOOTHING, mode="nearest")
+    density = np.exp(log_d)
+    density /= density.mean()
+    return SpeedTemplate(rate * duration * density, rate, total)
+
+
+@dataclass(frozen=True, eq=False)
+class SpeedTerm:
+    """One emotion's speed part with its weight (intensity) in a blend."""
+
+    neutral: SpeedTemplate
+    emotional: SpeedTemplate
+    weight: float
+
+
+def duration_factor(terms: Sequence[SpeedTerm]) -> float:
+    """Π (T_E/T_N)^w over the blend: how much longer each basic period becomes."""
+    log_sum = sum(
+        t.weight * np.log(t.emotional.duration / t.neutral.duration)
+        for t in terms
+        if t.neutral.moving and t.emotional.moving
+    )
+    return float(np.exp(log_sum))
+
+
+def stretch(
+    s_mid: np.ndarray,
+    own_density: np.ndarray,
+    terms: Sequence[SpeedTerm],
+    mode: SpeedMode = "ratio",
+) -> np.ndarray:
+    """Stretch factor F per input frame interval, at normalised arc length `s_mid`.
+
+    `own_density` is the new motion's ρ̂_o on the same intervals (used by "replace").
+    """
+    log_f = np.zeros_like(s_mid)
+    for t in terms:
+        if not (t.neutral.moving and t.emotional.moving):
+            continue
+        target = t.emotional.density(s_mid)
+        base = t.neutral.density(s_mid) if mode == "ratio" else own_density
+        ratio = np.clip(target / np.maximum(base, 1e-12), 1 / RATIO_CAP, RATIO_CAP)
+        log_f += t.weight * np.log(ratio)
+    return np.exp(log_f)
+
+
+def warp_period(
+    times: np.ndarray,
+    path: np.ndarray,
+    terms: Sequence[SpeedTerm],
+    mode: SpeedMode = "ratio",
+) -> np.ndarray:
+    """New local time (from 0) of each input frame of one period: monotone, ends at T·factor."""
+    dt = np.diff(times)
+    duration = float(times[-1] - times[0])
+    s_hat, total = normalized_arc(times, path)
+    if total > MIN_PATH:
+        ds = np.diff(s_hat)
+        s_mid = 0.5 * (s_hat[:-1] + s_hat[1:])
+        own = (dt / duration) / np.maximum(ds, 1e-12)
+        factor = stretch(s_mid, own, terms, mode)
+    else:
+        factor = np.ones_like(dt)
+    stretched = dt * factor
+    new_duration = duration * duration_factor(terms)
+    return np.concatenate(([0.0], np.cumsum(stretched))) * (new_duration / stretched.sum())
+
+
+def correspondence(
+    times: np.ndarray,
+    path: np.ndarray,
+    bounds: np.ndarray,
+    terms: Sequence[SpeedTerm],
+    mode: SpeedMode = "ratio",
+    rate: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The correspondence table of a whole motion.
+
+    Returns (output times from 0 at `rate` Hz, the input time each output frame reads from,
+    the new time of every input frame). Period boundaries map onto each other.
+    """
+    rate = rate or float(1.0 / np.median(np.diff(times)))
+    new_times = np.empty_like(times)
+    new_times[0] = 0.0
+    for a, b in itertools.pairwise(bounds):
+        local = warp_period(times[a : b + 1], path[a : b + 1], terms, mode)
+        new_times[a : b + 1] = new_times[a] + local
+    n_out = max(2, round(new_times[-1] * rate) + 1)
+    out_times = np.linspace(0.0, new_times[-1], n_out)
+    source = np.interp(out_times, new_times, times)
+    return out_times, source, new_times

@@ -1,0 +1,116 @@
+"""Files: round trips of both trajectory formats and of transforms, bad input, atomic writes."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import swing
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from styler.arm import JOINTS
+from styler.errors import InputError
+from styler.formats import (
+    read_trajectory,
+    read_transform,
+    trajectory_from_csv,
+    trajectory_from_dict,
+    trajectory_to_dict,
+    write_atomic,
+    write_trajectory,
+    write_transform,
+)
+from styler.trajectory import Trajectory
+from styler.transform import Provenance, Source, learn
+
+
+@settings(max_examples=25, deadline=None)
+@given(arrays(np.float64, (7, 9), elements=st.floats(-3.0, 3.0)),
+       st.sampled_from([".json", ".csv"]))
+def test_round_trip(tmp_path_factory, q, ext):
+    path = tmp_path_factory.mktemp("rt") / f"t{ext}"
+    traj = Trajectory(np.linspace(0.0, 0.6, 7), q, boundaries=(0.25,) if ext == ".json" else None)
+    back = read_trajectory(write_trajectory(traj, path))
+    assert np.allclose(back.times, traj.times, atol=1e-8)
+    assert np.allclose(back.positions, traj.positions, atol=1e-8)
+    assert back.boundaries == traj.boundaries
+
+
+def test_csv_header_and_column_order(tmp_path):
+    path = write_trajectory(swing(), tmp_path / "s.csv")
+    assert path.read_text().splitlines()[0] == "time," + ",".join(JOINTS)
+    shuffled = "time," + ",".join(reversed(JOINTS)) + "\n0," + ",".join(
+        str(i) for i in range(9)) + "\n1," + ",".join(str(i) for i in range(9)) + "\n"
+    traj = trajectory_from_csv(shuffled.replace(",8", ",0.8").replace(",7", ",0.7"), "x.csv")
+    assert traj.positions[0, JOINTS.index("wrist_dev")] == 0.0
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("", "empty"),
+        ("t," + ",".join(JOINTS) + "\n", "time"),
+        ("time,knee\n0,1\n", "knee"),
+        ("time," + ",".join(JOINTS[:-1]) + "\n0" + ",0" * 8 + "\n1" + ",0" * 8 + "\n",
+         "wrist_dev"),
+        ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,x" + ",0" * 8 + "\n", "line 3"),
+        ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n0" + ",0" * 9 + "\n", "increase"),
+    ],
+)
+def test_bad_csv(text, match):
+    with pytest.raises(InputError, match=match) as e:
+        trajectory_from_csv(text, "bad.csv")
+    assert e.value.source == "bad.csv"
+
+
+def test_bad_json(tmp_path):
+    doc = trajectory_to_dict(swing())
+    for change, field in [({"format": "x"}, "format"), ({"version": 9}, "version"),
+                          ({"joints": ["a"] * 9}, "joints")]:
+        p = tmp_path / "t.json"
+        p.write_text(json.dumps({**doc, **change}))
+        with pytest.raises(InputError) as e:
+            read_trajectory(p)
+        assert e.value.source == str(p) and e.value.field == field
+    (tmp_path / "broken.json").write_text("{")
+    with pytest.raises(InputError, match="JSON"):
+        read_trajectory(tmp_path / "broken.json")
+    with pytest.raises(InputError, match="not found"):
+        read_trajectory(tmp_path / "missing.csv")
+    with pytest.raises(InputError, match="extension"):
+        write_trajectory(swing(), tmp_path / "t.txt")
+    bad = {**doc, "positions": [[0.0] * 9, [float("nan")] * 9] + doc["positions"][2:]}
+    with pytest.raises(InputError, match="non-finite"):
+        trajectory_from_dict(json.loads(json.dumps(bad)), "x.json")
+
+
+def test_transform_round_trip(tmp_path):
+    keys = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
+    prov = Provenance((Source("neutral", "a.bvh", "00"),), "0.1.0", "by someone", "CC BY-NC")
+    t = learn(swing(keys), swing([1.3 * k for k in keys]), name="slow", provenance=prov)
+    back = read_transform(write_transform(t, tmp_path / "slow.json"))
+    assert back.name == "slow" and back.provenance == prov
+    assert np.allclose(back.speed_emotional.rho, t.speed_emotional.rho, rtol=1e-5)
+    assert back.amplitude_ratio == pytest.approx(t.amplitude_ratio)
+    assert back.settings == t.settings
+    doc = json.loads((tmp_path / "slow.json").read_text())
+    doc["amplitude"]["neutral"]["elbow"] = -1
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="elbow") as e:
+        read_transform(tmp_path / "bad.json")
+    assert e.value.field == "amplitude.neutral"
+
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path):
+    target = tmp_path / "out.csv"
+    target.write_text("old")
+
+    def explode(f):
+        f.write("partial")
+        raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError):
+        write_atomic(target, explode)
+    assert target.read_text() == "old"
+    assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]

@@ -1,0 +1,138 @@
+"""Transforms end to end: learning on synthetic pairs whose answer is known exactly."""
+
+import numpy as np
+import pytest
+from conftest import keyed_motion, swing
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from styler import amplitude
+from styler.arm import CATEGORIES
+from styler.errors import InputError
+from styler.periods import segment
+from styler.transform import MAX_INTENSITY, Blend, learn, parse_blend, style
+
+KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
+
+
+def target_motion():
+    """A different neutral motion to apply transforms to (a reach with two periods)."""
+    return keyed_motion([{}, {"shoulder_flex": 1.1, "elbow_flex": 0.9, "wrist_pron": 0.4}, {}],
+                        [0.0, 1.2, 2.6])
+
+
+@pytest.fixture(scope="module")
+def slowdown():
+    """A pure uniform slow-down by 1.5: same path, every instant 1.5x later."""
+    return learn(swing(KEYS), swing([1.5 * t for t in KEYS]), name="slow")
+
+
+def test_intensity_zero_returns_the_input():
+    motion = target_motion()
+    out = style(motion, learn(swing(KEYS), swing([2 * t for t in KEYS]), name="x"), 0.0)
+    assert np.array_equal(out.times, motion.times)
+    assert np.array_equal(out.positions, motion.positions)
+
+
+def test_transform_of_a_motion_with_itself_is_the_identity():
+    motion = target_motion()
+    same = learn(swing(KEYS), swing(KEYS), name="same")
+    assert same.duration_ratio == pytest.approx(1.0)
+    assert all(r == pytest.approx(1.0) for r in same.amplitude_ratio.values())
+    out = style(motion, same)
+    assert out.duration == pytest.approx(motion.duration, abs=1e-9)
+    assert np.abs(out.at(motion.times) - motion.positions).max() < 1e-6
+
+
+def test_slowdown_is_learned_and_applied(slowdown):
+    assert slowdown.duration_ratio == pytest.approx(1.5, rel=0.02)
+    assert all(r == pytest.approx(1.0, abs=0.02) for r in slowdown.amplitude_ratio.values())
+    motion = target_motion()
+    out = style(motion, slowdown)
+    assert out.duration == pytest.approx(1.5 * motion.duration, rel=0.02)
+    # the same path, only later: joint angles at 1.5 t equal the input at t
+    assert np.abs(out.at(1.5 * motion.times) - motion.positions).max() < 0.02
+
+
+def test_amplitude_ratio_exactly_as_built():
+    neutral = swing(KEYS)
+    bounds = segment(neutral)
+    built = {"sternum": 1.0, "shoulder": 1.6, "elbow": 0.5, "wrist": 2.0}
+    wide = neutral.replace(positions=amplitude.scale(neutral.times, neutral.positions, bounds,
+                                                     built),
+                           boundaries=tuple(neutral.times[bounds[1:-1]]))
+    t = learn(neutral.replace(boundaries=tuple(neutral.times[bounds[1:-1]])), wide, name="wide")
+    for c in ("shoulder", "elbow", "wrist"):
+        assert t.amplitude_ratio[c] == pytest.approx(built[c], rel=1e-9)
+    assert t.amplitude_ratio["sternum"] == 1.0  # the sternum does not move: ratio 1
+
+
+def test_styled_keeps_period_endpoints():
+    motion = target_motion()
+    wide = learn(swing(KEYS), swing([0.7 * t for t in KEYS]), name="fast")
+    out = style(motion, wide, 1.0, parts=("amplitude",))
+    bounds = segment(motion)
+    assert np.allclose(out.positions[bounds], motion.positions[bounds])
+    styled = style(motion, wide)
+    assert np.allclose(styled.positions[0], motion.positions[0])
+    assert np.allclose(styled.positions[-1], motion.positions[-1])
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.floats(0.0, MAX_INTENSITY))
+def test_intensity_scales_the_tempo_as_a_power(slowdown, w):
+    motion = target_motion()
+    out = style(motion, slowdown, w, parts=("speed",))
+    assert out.duration == pytest.approx(motion.duration * slowdown.duration_ratio**w, rel=1e-6)
+
+
+def test_blend_of_halves_equals_the_whole(slowdown):
+    motion = target_motion()
+    whole = style(motion, slowdown, 1.0)
+    halves = style(motion, Blend(((slowdown, 0.5), (slowdown, 0.5))), 1.0)
+    assert np.allclose(whole.positions, halves.positions)
+
+
+def test_opposite_emotions_cancel(slowdown):
+    fast = learn(swing([1.5 * t for t in KEYS]), swing(KEYS), name="fast")
+    out = style(target_motion(), Blend(((slowdown, 1.0), (fast, 1.0))), parts=("speed",))
+    assert out.duration == pytest.approx(target_motion().duration, rel=0.02)
+
+
+def test_parse_blend(slowdown):
+    b = parse_blend("slow@0.6+slow@0.4", lambda n: slowdown)
+    assert [w for _, w in b.terms] == [0.6, 0.4]
+    assert parse_blend("neutral", lambda n: None).is_identity
+    for bad in ("slow@x", "slow@3", "slow@-1", "@0.5"):
+        with pytest.raises(InputError):
+            parse_blend(bad, lambda n: slowdown)
+
+
+def test_bad_arguments(slowdown):
+    motion = target_motion()
+    with pytest.raises(InputError, match="intensity"):
+        style(motion, slowdown, MAX_INTENSITY + 0.1)
+    with pytest.raises(InputError, match="part"):
+        style(motion, slowdown, parts=("colour",))
+    with pytest.raises(InputError, match="speed mode"):
+        style(motion, slowdown, speed_mode="fast")
+
+
+def test_degenerate_inputs_stay_finite():
+    still = keyed_motion([{}, {}], [0.0, 1.0])
+    t = learn(still, still, name="still")
+    assert t.duration_ratio == 1.0 and set(t.amplitude_ratio.values()) == {1.0}
+    out = style(target_motion(), t)
+    assert np.all(np.isfinite(out.positions))
+    moving = learn(swing(KEYS), swing([1.2 * t for t in KEYS]), name="m")
+    assert np.all(np.isfinite(style(still, moving).positions))
+    single = keyed_motion([{}, {"elbow_flex": 1.0}], [0.0, 1.0])
+    assert np.all(np.isfinite(style(single, moving).positions))
+
+
+def test_styled_motion_is_continuous_and_monotone_in_time(slowdown):
+    out = style(target_motion(), slowdown, 1.7)
+    assert np.all(np.diff(out.times) > 0)
+    step = np.abs(np.diff(out.positions, axis=0)).max()
+    assert step < 0.05  # no jumps at period boundaries
+    assert set(CATEGORIES) == set(slowdown.amplitude_ratio)
