@@ -263,9 +263,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `styler` console script."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv  # accepted anywhere on the line
+    argv = [a for a in argv if a != "--debug"]
     parser = build_parser()
     args = parser.parse_args(argv)
-    args.argv = argv
+    args.argv, args.debug = argv, debug
     if not getattr(args, "fn", None):
         parser.print_help()
         return 2

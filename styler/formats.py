@@ -173,12 +173,12 @@ def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
     """Read a trajectory from .json, .csv or .bvh (retargeted onto the arm)."""
     path = Path(path)
     suffix = path.suffix.lower()
+    if not path.exists():
+        raise InputError("file not found", source=str(path))
     if suffix == ".bvh":
         from styler.mocap import import_bvh
 
         return import_bvh(path, side=side)
-    if not path.exists():
-        raise InputError("file not found", source=str(path))
     if suffix == ".json":
         traj = trajectory_from_dict(_read_json(path, TRAJECTORY_FORMAT), str(path))
     elif suffix == ".csv":
