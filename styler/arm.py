@@ -70,7 +70,18 @@ class Arm:
         return self.model.key("rest").qpos[self.qpos_index].copy()
 
     def site_path(self, positions: np.ndarray, site: str = "wrist") -> np.ndarray:
-        """World positions (frames, 3) of a site for joint positions (frames, 9), by MuJoCo FK."""
+        """World positions (frames, 3) of a site for joint positions (frames, 9).
+
+        Vectorised over frames with the model's own body poses and hinge axes (no MuJoCo call
+        per frame); `site_path_mujoco` is the per-frame MuJoCo reference it is tested against.
+        """
+        positions = np.asarray(positions, dtype=float)
+        qpos = np.zeros((len(positions), self.model.nq))
+        qpos[:, self.qpos_index] = positions
+        return _chain(self.model, self.model.site(site).id)(qpos)
+
+    def site_path_mujoco(self, positions: np.ndarray, site: str = "wrist") -> np.ndarray:
+        """World positions of a site by `mj_kinematics`, frame by frame (the reference)."""
         data = mujoco.MjData(self.model)
         site_id = self.model.site(site).id
         qadr = self.qpos_index
@@ -80,6 +91,68 @@ class Arm:
             mujoco.mj_kinematics(self.model, data)
             out[k] = data.site_xpos[site_id]
         return out
+
+
+def _quat_matrix(q: np.ndarray) -> np.ndarray:
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, q)
+    return m.reshape(3, 3)
+
+
+@cache
+def _chain(model: mujoco.MjModel, site_id: int):
+    """A vectorised forward-kinematics function for one site: (n, nq) qpos -> (n, 3) positions.
+
+    The world rotation is kept as its three columns, each (n, 3); a hinge about a coordinate
+    axis then only mixes two columns, which is what makes this fast.
+    """
+    links = []
+    body = int(model.site_bodyid[site_id])
+    while body != 0:
+        joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] == body]
+        if any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in joints):
+            raise ValueError("site_path supports hinge joints only")
+        links.append((model.body_pos[body].copy(), _quat_matrix(model.body_quat[body]),
+                      [(int(model.jnt_qposadr[j]), model.jnt_axis[j].copy(),
+                        model.jnt_pos[j].copy()) for j in joints]))
+        body = int(model.body_parentid[body])
+    links.reverse()
+    site_pos = model.site_pos[site_id].copy()
+
+    def apply(cols, m):  # R · M for a constant 3x3 M, R given by columns
+        return [sum(cols[j] * m[j, k] for j in range(3) if m[j, k] != 0.0) for k in range(3)]
+
+    def point(cols, v):  # R · v
+        return sum(cols[j] * v[j] for j in range(3) if v[j] != 0.0)
+
+    def fk(q: np.ndarray) -> np.ndarray:
+        n = len(q)
+        cols = [np.tile(e, (n, 1)) for e in np.eye(3)]
+        pos = np.zeros((n, 3))
+        for body_pos, body_rot, joints in links:
+            pos = pos + point(cols, body_pos)
+            if not np.allclose(body_rot, np.eye(3)):
+                cols = apply(cols, body_rot)
+            for adr, axis, anchor in joints:
+                before = cols
+                s, c = np.sin(q[:, adr])[:, None], np.cos(q[:, adr])[:, None]
+                axis_index = np.flatnonzero(np.abs(axis) > 1 - 1e-12)
+                if len(axis_index) == 1:
+                    a = int(axis_index[0])
+                    b, d = (a + 1) % 3, (a + 2) % 3
+                    s = s * np.sign(axis[a])
+                    cols = list(cols)
+                    cols[b], cols[d] = c * before[b] + s * before[d], c * before[d] - s * before[b]
+                else:  # Rodrigues: R·Rot = R + sin·(R K) + (1 − cos)·(R K²)
+                    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]],
+                                  [-axis[1], axis[0], 0]])
+                    rk, rkk = apply(before, k), apply(before, k @ k)
+                    cols = [before[i] + s * rk[i] + (1 - c) * rkk[i] for i in range(3)]
+                if np.any(anchor):
+                    pos = pos + point(before, anchor) - point(cols, anchor)
+        return pos + point(cols, site_pos)
+
+    return fk
 
 
 def load_arm(path: str | Path | None = None) -> Arm:

@@ -59,10 +59,16 @@ def smooth(signal: np.ndarray, times: np.ndarray, sigma: float) -> np.ndarray:
     return gaussian_filter1d(np.asarray(signal, dtype=float), sigma / step, axis=0, mode="nearest")
 
 
-def wrist_speed(traj: Trajectory, arm: Arm | None = None, smoothing: float = 0.04) -> np.ndarray:
-    """Speed of the wrist (m/s) per frame, from the model's forward kinematics, low-passed."""
+def wrist_path(traj: Trajectory, arm: Arm | None = None, smoothing: float = 0.04) -> np.ndarray:
+    """The wrist's path (frames, 3) by the model's forward kinematics, low-passed."""
     arm = arm or load_arm()
-    path = smooth(arm.site_path(traj.positions, "wrist"), traj.times, smoothing)
+    return smooth(arm.site_path(traj.positions, "wrist"), traj.times, smoothing)
+
+
+def wrist_speed(traj: Trajectory, arm: Arm | None = None, smoothing: float = 0.04,
+                path: np.ndarray | None = None) -> np.ndarray:
+    """Speed of the wrist (m/s) per frame, from `wrist_path` (computed unless given)."""
+    path = wrist_path(traj, arm, smoothing) if path is None else path
     velocity = np.gradient(path, traj.times, axis=0)
     return np.linalg.norm(velocity, axis=1)
 
@@ -72,10 +78,12 @@ def segment(
     arm: Arm | None = None,
     settings: Segmentation = Segmentation(),
     boundaries: tuple[float, ...] | None = None,
+    path: np.ndarray | None = None,
 ) -> np.ndarray:
     """Frame indices bounding the basic periods: [0, b1, ..., n-1], strictly increasing.
 
     Boundaries given here, or stored in the trajectory, override automatic segmentation.
+    `path` is the low-passed wrist path if the caller already has it.
     """
     n = len(traj)
     given = boundaries if boundaries is not None else traj.boundaries
@@ -83,8 +91,7 @@ def segment(
         inner = np.searchsorted(traj.times, np.asarray(given, dtype=float))
         inner = inner[(inner > 0) & (inner < n - 1)]
         return np.unique(np.concatenate(([0], inner, [n - 1])))
-    arm = arm or load_arm()
-    speed = wrist_speed(traj, arm, settings.smoothing)
+    speed = wrist_speed(traj, arm, settings.smoothing, path)
     if settings.mode == "speed":
         minima = _minima(speed, settings.prominence)
     else:

@@ -24,7 +24,6 @@ pose) is only rescaled in time by the duration factor. Density ratios are clippe
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -152,19 +151,35 @@ def warp_period(
     mode: SpeedMode = "ratio",
 ) -> np.ndarray:
     """New local time (from 0) of each input frame of one period: monotone, ends at T·factor."""
+    return retime(times, path, np.array([0, len(times) - 1]), terms, mode)
+
+
+def retime(
+    times: np.ndarray,
+    path: np.ndarray,
+    bounds: np.ndarray,
+    terms: Sequence[SpeedTerm],
+    mode: SpeedMode = "ratio",
+) -> np.ndarray:
+    """New time (from 0) of every input frame, all basic periods at once (vectorised)."""
     dt = np.diff(times)
-    duration = float(times[-1] - times[0])
-    s_hat, total = normalized_arc(times, path)
-    if total > MIN_PATH:
-        ds = np.diff(s_hat)
-        s_mid = 0.5 * (s_hat[:-1] + s_hat[1:])
-        own = (dt / duration) / np.maximum(ds, 1e-12)
-        factor = stretch(s_mid, own, terms, mode)
-    else:
-        factor = np.ones_like(dt)
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    starts = bounds[:-1]
+    period = np.searchsorted(bounds, np.arange(len(dt)), side="right") - 1
+    duration = times[bounds[1:]] - times[starts]
+    total = np.add.reduceat(seg, starts)
+    cum = np.cumsum(seg) - seg  # arc length before each interval
+    s_before = (cum - cum[starts][period]) / np.maximum(total, MIN_PATH)[period]
+    tau_before = (times[:-1] - times[starts][period]) / duration[period]
+    eps = 1e-6  # as in normalized_arc: keeps ŝ strictly increasing through holds
+    ds = (seg / np.maximum(total, MIN_PATH)[period]) * (1 - eps) + eps * dt / duration[period]
+    s_mid = s_before * (1 - eps) + eps * tau_before + 0.5 * ds
+    own = (dt / duration[period]) / ds
+    factor = stretch(s_mid, own, terms, mode)
+    factor[total[period] <= MIN_PATH] = 1.0
     stretched = dt * factor
-    new_duration = duration * duration_factor(terms)
-    return np.concatenate(([0.0], np.cumsum(stretched))) * (new_duration / stretched.sum())
+    scale = duration * duration_factor(terms) / np.add.reduceat(stretched, starts)
+    return np.concatenate(([0.0], np.cumsum(stretched * scale[period])))
 
 
 def correspondence(
@@ -181,11 +196,7 @@ def correspondence(
     the new time of every input frame). Period boundaries map onto each other.
     """
     rate = rate or float(1.0 / np.median(np.diff(times)))
-    new_times = np.empty_like(times)
-    new_times[0] = 0.0
-    for a, b in itertools.pairwise(bounds):
-        local = warp_period(times[a : b + 1], path[a : b + 1], terms, mode)
-        new_times[a : b + 1] = new_times[a] + local
+    new_times = retime(times, path, bounds, terms, mode)
     n_out = max(2, round(new_times[-1] * rate) + 1)
     out_times = np.linspace(0.0, new_times[-1], n_out)
     source = np.interp(out_times, new_times, times)

@@ -22,7 +22,7 @@ import numpy as np
 from styler import amplitude, speed
 from styler.arm import CATEGORIES, Arm, load_arm
 from styler.errors import InputError
-from styler.periods import Segmentation, longest, segment, smooth
+from styler.periods import Segmentation, longest, segment, wrist_path
 from styler.speed import SpeedMode, SpeedTemplate
 from styler.trajectory import Trajectory
 
@@ -154,11 +154,6 @@ def as_blend(emotion: Transform | Blend | None) -> Blend:
     return emotion
 
 
-def wrist_path(traj: Trajectory, arm: Arm, smoothing: float) -> np.ndarray:
-    """The wrist's path (frames, 3) by the model's FK, low-passed as for segmentation."""
-    return smooth(arm.site_path(traj.positions, "wrist"), traj.times, smoothing)
-
-
 def learn(
     neutral: Trajectory,
     emotional: Trajectory,
@@ -178,9 +173,9 @@ def learn(
     seg = settings.segmentation
     templates, amps = [], []
     for take in (neutral, emotional):
-        bounds = segment(take, arm, seg)
-        a, b = longest(bounds, take.times)
         path = wrist_path(take, arm, seg.smoothing)
+        bounds = segment(take, arm, seg, path=path)
+        a, b = longest(bounds, take.times)
         templates.append(speed.template(take.times[a : b + 1], path[a : b + 1], take.rate))
         d = amplitude.deviations(take.times, take.positions, bounds)
         if settings.amplitude_source == "longest":
@@ -237,7 +232,8 @@ def style(
         return out.resample(rate) if rate else out
     arm = arm or load_arm()
     seg = segmentation or (blend.terms[0][0].settings.segmentation)
-    bounds = segment(motion, arm, seg)
+    path = wrist_path(motion, arm, seg.smoothing)
+    bounds = segment(motion, arm, seg, path=path)
     positions = motion.positions
     if "amplitude" in parts:
         ratio = amplitude.blend_ratios([(t.amplitude_ratio, w) for t, w in blend.terms])
@@ -248,7 +244,7 @@ def style(
         return out.resample(rate) if rate else out
     terms = [speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w) for t, w in blend.terms]
     out_times, source, new_times = speed.correspondence(
-        motion.times, wrist_path(motion, arm, seg.smoothing), bounds, terms, speed_mode,
+        motion.times, path, bounds, terms, speed_mode,
         rate or motion.rate,
     )
     t0 = float(motion.times[0])

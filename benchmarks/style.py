@@ -1,0 +1,80 @@
+"""Styling speed: learn and apply time per clip, and frames styled per second.
+
+Run: python benchmarks/style.py [--data ../shared/data/bandai]
+Prints figures and ratios; asserts nothing. Aim: styling >= 10,000x faster than real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from conftest import keyed_motion  # noqa: E402
+
+from styler.arm import load_arm  # noqa: E402
+from styler.transform import learn, style  # noqa: E402
+
+
+def best(fn, repeat: int = 5) -> float:
+    """Best wall time of `repeat` calls, seconds."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def gesture_10s():
+    """A 10 s, 100 Hz gesture: 10 reaches with elbow swings (about 20 basic periods)."""
+    keys, times = [{}], [0.0]
+    for i in range(10):
+        keys.append({"shoulder_flex": 0.9 + 0.05 * i, "elbow_flex": 1.3, "shoulder_abd": 0.3})
+        keys.append({"shoulder_flex": 0.5, "elbow_flex": 0.5, "wrist_flex": 0.3})
+        times += [times[-1] + 0.5, times[-1] + 0.95]
+    keys.append({})
+    times.append(10.0)
+    return keyed_motion(keys, times, rate=100.0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--data", type=Path, default=None, help="Bandai Namco folder")
+    args = parser.parse_args()
+    arm = load_arm()
+    g = gesture_10s()
+    slower = g.replace(times=g.times * 1.3)
+    t_learn_syn = best(lambda: learn(g, slower, name="b", arm=arm))
+    transform = learn(g, slower, name="b", arm=arm)
+    t_apply = best(lambda: style(g, transform, arm=arm))
+    fps = len(g) / t_apply
+    print(f"synthetic 10 s, 100 Hz gesture ({len(g)} frames)")
+    print(f"  learn (pair of 10 s takes): {t_learn_syn * 1e3:8.2f} ms")
+    print(f"  apply (style):              {t_apply * 1e3:8.2f} ms")
+    print(f"  frames styled per second:   {fps:10.0f}")
+    print(f"  faster than real time:      {g.duration / t_apply:10.0f}x  (aim >= 10000x)")
+    if args.data:
+        from styler.mocap import import_bvh
+
+        files = sorted(args.data.glob("dataset-1/dataset-1_bye_*.bvh"))[:2]
+        if len(files) == 2:
+            t_import = best(lambda: import_bvh(files[0]), 3)
+            a, b = import_bvh(files[0]), import_bvh(files[1])
+            t_learn = best(lambda: learn(a, b, name="x", arm=arm), 3)
+            tr = learn(a, b, name="x", arm=arm)
+            t_app = best(lambda: style(a, tr, arm=arm), 3)
+            print(f"capture {files[0].name} ({len(a)} frames, {a.duration:.1f} s)")
+            print(f"  import (BVH retarget):      {t_import * 1e3:8.2f} ms")
+            print(f"  learn per clip pair:        {t_learn * 1e3:8.2f} ms")
+            print(f"  apply per clip:             {t_app * 1e3:8.2f} ms "
+                  f"({a.duration / t_app:.0f}x real time)")
+    print(f"numpy {np.__version__}")
+
+
+if __name__ == "__main__":
+    main()
