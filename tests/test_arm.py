@@ -39,7 +39,8 @@ def test_sign_conventions():
     assert hand(shoulder_flex=0.5)[0] > rest[0]  # forward
     assert hand(shoulder_abd=0.5)[1] < rest[1]  # out to the robot's right (-y)
     assert hand(shoulder_flex=0.3, elbow_flex=1.0)[2] > hand(shoulder_flex=0.3)[2]  # bends up
-    assert hand(sternum_flex=0.3)[0] > rest[0]  # leans forward
+    chest = arm.site_path(np.array([[0.3] + [0.0] * 8]), "chest")[0]
+    assert chest[0] > arm.site_path(zero, "chest")[0, 0]  # the chest leans forward
     assert hand(sternum_twist=0.3)[0] > rest[0]  # right shoulder turns forward when turning left
     assert hand(wrist_flex=0.5)[1] > rest[1]  # toward the palm (medial at rest)
     assert hand(wrist_dev=0.3)[0] > rest[0]  # toward the thumb (forward at rest)
