@@ -60,6 +60,8 @@
   </default>
 
   <asset>
+    <texture type="skybox" builtin="gradient" rgb1="0.92 0.94 0.97" rgb2="0.55 0.6 0.68"
+             width="512" height="3072"/>
     <texture name="grid" type="2d" builtin="checker" width="512" height="512"
              rgb1="0.78 0.8 0.82" rgb2="0.7 0.72 0.75"/>
     <material name="grid" texture="grid" texrepeat="6 6"/>
@@ -71,6 +73,12 @@
           contype="0" conaffinity="0"/>
     <geom name="table" class="scene" type="box" pos="0.45 0 -0.02" size="0.26 0.5 0.02"/>
     <geom name="pelvis" type="box" pos="0 0 -0.05" size="0.08 0.12 0.05"/>
+    <geom name="stand" type="cylinder" pos="0 0 -0.425" size="0.03 0.325" contype="0"
+          conaffinity="0" rgba="0.3 0.3 0.33 1"/>
+    <geom name="table_leg_l" class="scene" type="box" pos="0.45 0.45 -0.395" size="0.02 0.02 0.355"
+          contype="0" conaffinity="0"/>
+    <geom name="table_leg_r" class="scene" type="box" pos="0.45 -0.45 -0.395" size="0.02 0.02 0.355"
+          contype="0" conaffinity="0"/>
 
     <body name="sternum" pos="0 0 0.04">
       <joint name="sternum_flex" class="XM540-W270" axis="0 1 0" range="-0.3 0.7"/>

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import os
+import re
 import secrets
 import sys
 import time
@@ -211,7 +212,9 @@ def display_problem() -> str | None:
         warnings.simplefilter("always")
         ok = glfw.init()
     if not ok:
-        why = "; ".join(str(w.message).strip() for w in caught) or "GLFW failed to start"
+        # glfw words its errors as "(65550) b'X11: Failed to open display :1'"
+        why = "; ".join(re.sub(r"^\(\d+\) b?'(.*)'$", r"\1", str(w.message).strip())
+                        for w in caught) or "GLFW failed to start"
         return f"cannot open a window ({why}); use --record out.mp4 instead"
     return None
 
@@ -350,7 +353,7 @@ class _Painter:
                 # where the ghost coincides with the arm it would only tint it: skip it
                 geom.type = mujoco.mjtGeom.mjGEOM_NONE
                 continue
-            geom.rgba[:] = (0.45, 0.7, 1.0, 1.0)
+            geom.rgba[:] = GHOST_RGBA
             geom.transparent = 1
             geom.castshadow = 0
             geom.matid = -1

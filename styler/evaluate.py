@@ -1,0 +1,186 @@
+"""The paper's experiment on real captures, leave-one-content-out.
+
+Learn an emotion from one content's neutral and emotional takes (e.g. bye), apply it to another
+content's neutral take (e.g. byebye), and compare the result with that content's captured
+emotional take, against leaving the neutral take unchanged. Never tested on the content it was
+learned from. Errors (styled vs captured, and unchanged vs captured):
+  * duration: |T_styled − T_captured| in seconds;
+  * mean joint speed: |mean_t,j |θ̇| styled − same captured| in rad/s;
+  * amplitude: mean over categories of |d̄_c styled − d̄_c captured|, d̄ the mean chord deviation
+    of the category over its basic periods (eq. 5), in rad;
+  * DTW: dynamic-time-warping distance between the joint-angle sequences (rad per step).
+The table reports, per emotion and overall, the ratio mean error styled / mean error unchanged:
+below 1 means the transform moved the motion toward the captured emotion.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from styler.amplitude import deviations
+from styler.arm import Arm, load_arm
+from styler.periods import Segmentation, segment
+from styler.trajectory import Trajectory
+from styler.transform import learn, style
+
+METRICS = ("duration", "mean_speed", "amplitude", "dtw")
+NEUTRAL_STYLE = "normal"
+DTW_RATE = 15.0  # Hz at which DTW compares sequences (cost grows with the square of the rate)
+
+_NAME = re.compile(r"^(dataset-\d)_(?P<content>.+)_(?P<style>[a-z-]+)_(?P<take>\d+)\.bvh$")
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One BVH take of the dataset: its content (action), style (emotion) and take number."""
+
+    path: Path
+    content: str
+    style: str
+    take: int
+
+    @property
+    def side(self) -> str:
+        """The arm that performs the action (the left-hand contents are mirrored)."""
+        return "left" if "left" in self.content else "right"
+
+
+def captures(data: Path) -> list[Capture]:
+    """Every take in a Bandai-Namco-style folder, from the file names."""
+    found = []
+    for p in sorted(Path(data).rglob("*.bvh")):
+        m = _NAME.match(p.name)
+        if m:
+            found.append(Capture(p, m["content"], m["style"], int(m["take"])))
+    return found
+
+
+def first_takes(caps: Iterable[Capture]) -> dict[tuple[str, str], Capture]:
+    """The lowest-numbered take per (content, style)."""
+    out: dict[tuple[str, str], Capture] = {}
+    for c in sorted(caps, key=lambda c: c.take):
+        out.setdefault((c.content, c.style), c)
+    return out
+
+
+def mean_speed(traj: Trajectory) -> float:
+    """Mean absolute joint speed over time and joints, rad/s."""
+    return float(np.mean(np.abs(np.gradient(traj.positions, traj.times, axis=0))))
+
+
+def amplitudes(traj: Trajectory, arm: Arm, seg: Segmentation) -> np.ndarray:
+    """Mean chord deviation per category over the motion's basic periods (rad)."""
+    return deviations(traj.times, traj.positions, segment(traj, arm, seg)).mean(axis=0)
+
+
+def dtw(a: np.ndarray, b: np.ndarray) -> float:
+    """DTW distance between two (frames, joints) sequences, divided by n + m so that it does
+    not grow with their length (rad per step)."""
+    cost = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
+    n, m = cost.shape
+    acc = np.full((n + 1, m + 1), np.inf)
+    acc[0, 0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(1, m + 1):
+            acc[i, j] = cost[i - 1, j - 1] + min(acc[i - 1, j], acc[i, j - 1], acc[i - 1, j - 1])
+    return float(acc[n, m] / (n + m))
+
+
+@dataclass(frozen=True)
+class Case:
+    """One transfer: emotion learned on `source`, applied to `target`, with its errors."""
+
+    emotion: str
+    source: str
+    target: str
+    styled: dict[str, float]
+    unchanged: dict[str, float]
+
+
+def errors(candidate: Trajectory, captured: Trajectory, arm: Arm,
+           seg: Segmentation) -> dict[str, float]:
+    """The four errors of a candidate motion against the captured emotional take."""
+    a, b = candidate.resample(DTW_RATE), captured.resample(DTW_RATE)
+    return {
+        "duration": abs(candidate.duration - captured.duration),
+        "mean_speed": abs(mean_speed(candidate) - mean_speed(captured)),
+        "amplitude": float(np.mean(np.abs(amplitudes(candidate, arm, seg)
+                                          - amplitudes(captured, arm, seg)))),
+        "dtw": dtw(a.positions, b.positions),
+    }
+
+
+def run(
+    data: Path,
+    *,
+    emotions: Sequence[str] | None = None,
+    contents: Sequence[str] | None = None,
+    style_kwargs: dict | None = None,
+    arm: Arm | None = None,
+) -> list[Case]:
+    """All leave-one-content-out cases for the emotions present in at least two contents."""
+    from styler.mocap import import_bvh
+
+    arm = arm or load_arm()
+    takes = first_takes(captures(data))
+    loaded: dict[tuple[str, str], Trajectory] = {}
+
+    def get(content: str, style_name: str) -> Trajectory:
+        key = (content, style_name)
+        if key not in loaded:
+            cap = takes[key]
+            loaded[key] = import_bvh(cap.path, side=cap.side)
+        return loaded[key]
+
+    by_style: dict[str, set[str]] = defaultdict(set)
+    for content, style_name in takes:
+        by_style[style_name].add(content)
+    seg = Segmentation()
+    cases = []
+    for emotion in sorted(by_style):
+        if emotion == NEUTRAL_STYLE or (emotions and emotion not in emotions):
+            continue
+        have = sorted(c for c in by_style[emotion] if (c, NEUTRAL_STYLE) in takes
+                      and (not contents or c in contents))
+        for source in have:
+            transform = learn(get(source, NEUTRAL_STYLE), get(source, emotion), name=emotion,
+                              arm=arm)
+            for target in have:
+                if target == source:
+                    continue
+                neutral, captured = get(target, NEUTRAL_STYLE), get(target, emotion)
+                styled = style(neutral, transform, arm=arm, **(style_kwargs or {}))
+                cases.append(Case(emotion, source, target,
+                                  errors(styled, captured, arm, seg),
+                                  errors(neutral, captured, arm, seg)))
+    return cases
+
+
+def ratios(cases: Sequence[Case]) -> dict[str, float]:
+    """Mean error styled / mean error unchanged, per metric (below 1: closer to the capture)."""
+    out = {}
+    for m in METRICS:
+        styled = np.mean([c.styled[m] for c in cases])
+        unchanged = np.mean([c.unchanged[m] for c in cases])
+        out[m] = float(styled / unchanged) if unchanged > 0 else float("nan")
+    return out
+
+
+def table(cases: Sequence[Case]) -> str:
+    """A Markdown table of the ratios per emotion and overall."""
+    lines = ["| emotion | cases | duration | mean speed | amplitude | DTW |",
+             "|---|---:|---:|---:|---:|---:|"]
+    groups: dict[str, list[Case]] = defaultdict(list)
+    for c in cases:
+        groups[c.emotion].append(c)
+    for name, group in [*sorted(groups.items()), ("**overall**", list(cases))]:
+        r = ratios(group)
+        lines.append(f"| {name} | {len(group)} | " + " | ".join(f"{r[m]:.2f}" for m in METRICS)
+                     + " |")
+    return "\n".join(lines)
