@@ -3,8 +3,9 @@
   The only place joint ranges and kinematics live. The servo numbers in the default classes are
   copied from styler/servos.py (the registry); tests/test_models.py fails if they disagree.
 
-  Frame: x forward, y to the robot's left, z up; the origin is the top of the fixed pelvis block,
-  level with the table top. Lengths in metres, angles in radians.
+  Frame: x forward, y to the robot's left, z up; the origin is the top of the fixed pelvis block.
+  The table top is 0.18 m lower, from 0.17 m in front of the robot: the hanging hand clears it.
+  Lengths in metres, angles in radians.
 
   Joints, in order, and their sign conventions (all zero = standing upright, arm hanging straight
   down, palm facing the thigh, thumb forward):
@@ -71,13 +72,13 @@
     <light pos="0.6 -0.8 1.6" dir="-0.4 0.5 -1" diffuse="0.7 0.7 0.7"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="2 2 0.05" material="grid"
           contype="0" conaffinity="0"/>
-    <geom name="table" class="scene" type="box" pos="0.45 0 -0.02" size="0.26 0.5 0.02"/>
+    <geom name="table" class="scene" type="box" pos="0.43 0 -0.2" size="0.26 0.5 0.02"/>
     <geom name="pelvis" type="box" pos="0 0 -0.05" size="0.08 0.12 0.05"/>
     <geom name="stand" type="cylinder" pos="0 0 -0.425" size="0.03 0.325" contype="0"
           conaffinity="0" rgba="0.3 0.3 0.33 1"/>
-    <geom name="table_leg_l" class="scene" type="box" pos="0.45 0.45 -0.395" size="0.02 0.02 0.355"
+    <geom name="table_leg_l" class="scene" type="box" pos="0.43 0.45 -0.485" size="0.02 0.02 0.265"
           contype="0" conaffinity="0"/>
-    <geom name="table_leg_r" class="scene" type="box" pos="0.45 -0.45 -0.395" size="0.02 0.02 0.355"
+    <geom name="table_leg_r" class="scene" type="box" pos="0.43 -0.45 -0.485" size="0.02 0.02 0.265"
           contype="0" conaffinity="0"/>
 
     <body name="sternum" pos="0 0 0.04">

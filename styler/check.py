@@ -14,6 +14,11 @@ joint needs (inertia including armature, gravity, Coriolis, Coulomb friction —
 the damper disabled) and compares it with the band `Servo.torque_band(ω, derate)`. At
 derate 1 this is the same as asking that the actuator force, mechanical torque + b·ω, stay
 within ±τs.
+
+Frictionloss: in mj_inverse it is a soft constraint whose inverse force depends on the solver's
+impedance rather than on the motion, so it is disabled there and added as Coulomb friction
+f·tanh(ω/0.01 rad/s): the motor pays it whenever the joint moves and gets no help from it at
+rest. RMS torque uses the same mechanical torque, since motor current (heat) follows it.
 """
 
 from __future__ import annotations
@@ -104,6 +109,10 @@ class CheckLimits:
             raise InputError(f"must be in (0, 1], got {self.derate:g}", field="derate")
 
 
+DEFAULT_LIMITS = CheckLimits()
+"""The default thresholds (one shared immutable value)."""
+
+
 @dataclass(frozen=True)
 class JointReport:
     """One joint's figures over the motion (SI units).
@@ -140,6 +149,7 @@ class Violation:
     `time` is the first sample, `duration` the time the run covers, `count` its samples;
     `value` and `limit` (magnitudes, SI, see `UNITS`) are taken at the worst sample
     `worst_time`. For `limit`, `value` is the joint position and `limit` the bound with margin.
+    `source` is "simulated" for tracking and for collisions of the simulated (lagging) arm.
     """
 
     kind: str
@@ -150,6 +160,7 @@ class Violation:
     duration: float
     count: int
     worst_time: float
+    source: str = "path"  # "path": the trajectory itself; "simulated": the simulated servos
 
 
 @dataclass(frozen=True)
@@ -194,9 +205,13 @@ class TorqueProfile:
     band_lo: np.ndarray  # (n, 9) N·m
     band_hi: np.ndarray  # (n, 9) N·m
 
+    def __iter__(self):
+        """Unpacks as (times, torque, band_lo, band_hi), the torque panel of `styler.plot`."""
+        return iter((self.times, self.torque, self.band_lo, self.band_hi))
+
 
 def required_torques(
-    trajectory: Trajectory, arm: Arm | None = None, *, limits: CheckLimits = CheckLimits()
+    trajectory: Trajectory, arm: Arm | None = None, *, limits: CheckLimits = DEFAULT_LIMITS
 ) -> TorqueProfile:
     """Mechanical torque each joint needs along the trajectory, and the band it must stay in.
 
@@ -211,11 +226,17 @@ def required_torques(
 
 
 def check(
-    trajectory: Trajectory, arm: Arm | None = None, *, limits: CheckLimits = CheckLimits()
+    trajectory: Trajectory, arm: Arm | None = None, *, limits: CheckLimits = DEFAULT_LIMITS
 ) -> Report:
-    """Check a trajectory against the arm's limits, servos and collision shapes.
+    """Check a trajectory against the arm's joint limits, servos and collision shapes.
 
-    Never raises on an infeasible motion: every failing check becomes a `Violation`.
+    On the spline sampled at `limits.check_rate`: joint limits less the margin, speed against
+    the no-load speed fraction, required mechanical torque against the derated voltage-limited
+    band at that speed (see the module docstring), RMS torque over the whole motion against
+    the continuous rating, penetrations beyond the tolerance; then, unless
+    `limits.simulate` is off, the simulated servos' tracking (see `CheckLimits`) and the
+    collisions of the path they actually take. Never raises on an infeasible motion: every
+    failing check becomes a `Violation`.
     """
     arm = arm or load_arm()
     times, q, qd, qdd = _motion(trajectory, limits)
@@ -253,7 +274,7 @@ def check(
                                 tau_excess[:, j], np.abs(tau[:, j]), np.maximum(edge[:, j], 0))
         if rms[j] > continuous[j]:
             violations.append(Violation("rms_torque", name, float(times[0]), float(rms[j]),
-                                        float(continuous[j]), float(len(times) * period),
+                                        float(continuous[j]), trajectory.duration,
                                         len(times), float(times[0])))
     for pair, (mask, depth) in contacts.items():
         violations += _episodes("collision", pair, times, period, mask, depth, depth,
@@ -331,21 +352,20 @@ def format_report(report: Report) -> str:
         lines.append(row)
     if report.violations:
         lines.append("violations:")
-    groups: dict[tuple[str, str], list[Violation]] = {}
+    groups: dict[tuple[str, str, str], list[Violation]] = {}
     for v in report.violations:
-        groups.setdefault((v.kind, v.joint), []).append(v)
-    for (kind, joint), episodes in groups.items():
-        worst = max(episodes, key=lambda v: v.value - v.limit if kind != "limit"
-                    else abs(v.value - v.limit))
+        groups.setdefault((v.kind, v.joint, v.source), []).append(v)
+    for (kind, joint, source), episodes in groups.items():
+        worst = max(episodes, key=lambda v: abs(v.value - v.limit) if kind == "limit"
+                    else v.value - v.limit)
         total = sum(v.duration for v in episodes)
-        unit = UNITS[kind]
-        scale, unit = (1000.0, "mm") if kind == "collision" else (1.0, unit)
-        relation = _relation(kind, worst)
+        scale, unit = (1000.0, "mm") if kind == "collision" else (1.0, UNITS[kind])
+        where = f"{joint} (simulated)" if kind == "collision" and source == "simulated" else joint
         count = f"{len(episodes)} episodes, " if len(episodes) > 1 else ""
         lines.append(
-            f"  {kind:<10} {joint:<22} from {episodes[0].time:6.2f} s, {count}{total:.2f} s; "
-            f"worst {worst.value * scale:.3f} {relation} {worst.limit * scale:.3f} {unit} "
-            f"at {worst.worst_time:.2f} s"
+            f"  {kind:<10} {where:<22} from {episodes[0].time:6.2f} s, {count}{total:.2f} s; "
+            f"worst {worst.value * scale:.3f} {_relation(kind, worst)} "
+            f"{worst.limit * scale:.3f} {unit} at {worst.worst_time:.2f} s"
         )
     return "\n".join(lines)
 
@@ -445,7 +465,8 @@ def _geom_name(model: mujoco.MjModel, geom: int) -> str:
 
 
 def _episodes(kind: str, joint: str, times: np.ndarray, period: float, mask: np.ndarray,
-              badness: np.ndarray, value: np.ndarray, limit: np.ndarray) -> list[Violation]:
+              badness: np.ndarray, value: np.ndarray, limit: np.ndarray,
+              source: str = "path") -> list[Violation]:
     """Runs of consecutive True samples in `mask` as Violations, valued at their worst sample."""
     idx = np.flatnonzero(mask)
     if idx.size == 0:
@@ -456,7 +477,7 @@ def _episodes(kind: str, joint: str, times: np.ndarray, period: float, mask: np.
         w = run[np.argmax(badness[run])]
         out.append(Violation(kind, joint, float(times[run[0]]), float(value[w]), float(limit[w]),
                              float(times[run[-1]] - times[run[0]] + period), len(run),
-                             float(times[w])))
+                             float(times[w]), source))
     return out
 
 
@@ -471,13 +492,17 @@ class _Tracking:
 
 
 def _tracking(trajectory: Trajectory, arm: Arm, limits: CheckLimits) -> _Tracking:
-    """Simulate the goal stream and measure how the servos follow it (see `CheckLimits`)."""
-    sim = simulate(trajectory, arm, control_rate=limits.control_rate)
+    """Simulate the goal stream and measure how the servos follow it (see `CheckLimits`).
+
+    The simulation ignores contacts, so tracking measures the servos alone; the simulated path
+    is then checked for collisions like the trajectory's own (a lagging arm takes another path).
+    """
+    sim = simulate(trajectory, arm, control_rate=limits.control_rate, contacts=False)
     spline = trajectory.spline()
     t0 = float(trajectory.times[0])
     err = sim.qpos - spline(sim.times)
-    # The lag search runs on samples at about the check rate, the final errors on every step.
-    stride = max(1, round(1.0 / (sim.timestep * limits.check_rate)))
+    # The lag search and the path's collisions use the control ticks, the errors every step.
+    stride = max(1, round(1.0 / (sim.timestep * limits.control_rate)))
     coarse_t, coarse_q = sim.times[::stride], sim.qpos[::stride]
     lags = np.arange(0.0, limits.max_lag + 1e-9, LAG_STEP)
     shifted = spline(np.maximum(coarse_t[None, :] - lags[:, None], t0).ravel())
@@ -493,7 +518,12 @@ def _tracking(trajectory: Trajectory, arm: Arm, limits: CheckLimits) -> _Trackin
     for j, name in enumerate(JOINTS):
         violations += _episodes("tracking", name, sim.times, sim.timestep, over[:, j],
                                 shape_err[:, j], shape_err[:, j],
-                                np.full(len(sim.times), limits.tracking_tolerance))
+                                np.full(len(sim.times), limits.tracking_tolerance), "simulated")
+    contacts, _ = _contacts_and_hand(arm, coarse_q, limits.collision_tolerance)
+    for pair, (mask, depth) in contacts.items():
+        violations += _episodes("collision", pair, coarse_t, stride * sim.timestep, mask, depth,
+                                depth, np.full(len(coarse_t), limits.collision_tolerance),
+                                "simulated")
     return _Tracking(
         rmse=np.sqrt(np.mean(err**2, axis=0)),
         max=np.abs(err).max(axis=0),

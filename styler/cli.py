@@ -39,7 +39,8 @@ def _floats(text: str) -> tuple[float, ...]:
     try:
         return tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected numbers separated by commas: {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected numbers separated by commas: {text!r}") from None
 
 
 def _parts(text: str) -> tuple[str, ...]:
@@ -159,6 +160,96 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _limits(args: argparse.Namespace):
+    from styler.check import CheckLimits
+
+    return CheckLimits(control_rate=args.control_rate, derate=args.derate,
+                       velocity_limit=args.velocity_limit, simulate=not args.no_sim)
+
+
+def _prepare(args: argparse.Namespace):
+    from styler.library import Library
+    from styler.playback import prepare
+
+    library = Library()
+    neutral = library.gesture(args.gesture)
+    if args.boundaries is not None:
+        neutral = neutral.replace(boundaries=args.boundaries)
+    return prepare(neutral, library.blend(args.emotion), args.intensity, fix=args.fix,
+                   limits=_limits(args), parts=args.parts, speed_mode=args.speed_mode)
+
+
+def _print_prepared(prepared, as_json: bool) -> None:
+    from styler.check import format_report
+    from styler.repair import format_repair
+
+    if as_json:
+        doc = prepared.report.to_dict()
+        if prepared.repair is not None:
+            r = prepared.repair
+            doc["repair"] = {"feasible": r.feasible, "slowdown": r.slowdown,
+                             "intensity_requested": r.intensity_requested,
+                             "intensity": r.intensity, "reason": r.reason}
+        print(json.dumps(doc, indent=1))
+        return
+    print(f"{prepared.emotion} at intensity {prepared.intensity:g}: "
+          f"{prepared.styled.duration:.2f} s styled")
+    print(format_report(prepared.report))
+    if prepared.repair is not None:
+        print(format_repair(prepared.repair))
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    prepared = _prepare(args)
+    _print_prepared(prepared, args.json)
+    return 0 if prepared.feasible else 1
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    if args.hw:
+        print("styler: playback on hardware (--hw) is not built yet (issue 4); nothing was "
+              "sent. Use --sim.", file=sys.stderr)
+        return 2
+    if not args.sim:
+        raise InputError("say where to play: --sim (MuJoCo) or --hw (the servos)",
+                         field="play")
+    prepared = _prepare(args)
+    _print_prepared(prepared, False)
+    motion = prepared.playable
+    if motion is None:
+        print("refused: the styled motion failed the physics check; nothing was played "
+              "(try --fix, a lower --intensity, or see the violations above)")
+        return 1
+    import numpy as np
+
+    from styler.arm import JOINTS
+    from styler.sim import simulate
+
+    sim = simulate(motion, control_rate=args.control_rate, hold=0.5)
+    goals = motion.at(sim.times)
+    err = np.abs(sim.qpos - goals)
+    rmse = np.sqrt(np.mean(err**2, axis=0))
+    worst = int(np.argmax(rmse))
+    print(f"played in simulation: {motion.duration:.2f} s at {args.control_rate:g} Hz goals; "
+          f"tracking error RMS {np.degrees(rmse.mean()):.1f} deg mean over joints, worst "
+          f"{JOINTS[worst]} {np.degrees(rmse[worst]):.1f} deg "
+          f"(max {np.degrees(err[:, worst].max()):.1f} deg)")
+    if args.record:
+        from styler import render
+
+        ghost = prepared.neutral if args.ghost else None
+        res = render.record(sim.qpos, sim.times, args.record,
+                            ghost=None if ghost is None else ghost.positions,
+                            ghost_times=None if ghost is None else ghost.times + sim.times[0],
+                            fps=args.fps, progress=sys.stderr.isatty())
+        print(f"{res.path}: {res.frames} frames at {res.fps:g} fps")
+    if args.view:
+        from styler import render
+
+        render.view(sim.qpos, sim.times)
+    return 0
+
+
 def cmd_not_built(what: str, issue: int) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         print(f"styler: {what} is not built yet (issue {issue}); nothing was run.",
@@ -247,17 +338,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
     p = command("check", "check a styled gesture in MuJoCo against the arm and its servos",
-                cmd_not_built("the physics check", 3))
+                cmd_check)
     _add_style_args(p)
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--fix", action="store_true")
+    _add_check_args(p)
+    p.add_argument("--json", action="store_true", help="machine-readable report")
 
     p = command("play", "style, check and play a gesture in simulation (--sim) or on the arm",
-                cmd_not_built("playback (it needs the physics check)", 3))
+                cmd_play)
     _add_style_args(p)
-    p.add_argument("--sim", action="store_true")
-    p.add_argument("--hw", action="store_true")
+    _add_check_args(p)
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true", help="play in MuJoCo")
+    where.add_argument("--hw", action="store_true", help="stream to the Dynamixel servos")
+    p.add_argument("--record", metavar="OUT", help="render the simulated motion (.mp4 or .gif)")
+    p.add_argument("--ghost", action="store_true", help="show the neutral motion as a ghost")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of --record")
+    p.add_argument("--view", action="store_true", help="open MuJoCo's interactive viewer")
     return parser
+
+
+def _add_check_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fix", action="store_true",
+                   help="repair an infeasible motion: smallest slow-down, else lower intensity")
+    p.add_argument("--control-rate", type=float, default=100.0,
+                   help="goal rate of the servos, Hz (default 100)")
+    p.add_argument("--derate", type=float, default=0.8,
+                   help="fraction of the servo's torque band usable for peaks (default 0.8)")
+    p.add_argument("--velocity-limit", type=float, default=None,
+                   help="joint speed limit, rad/s, on top of 90%% of each servo's no-load speed")
+    p.add_argument("--no-sim", action="store_true",
+                   help="skip the forward simulation (no tracking check)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -32,12 +32,12 @@ Fields (version 1):
 Interpolation:
   minjerk  every segment between keys is a minimum-jerk rest-to-rest move
            (q = q0 + (q1 − q0)(10u³ − 15u⁴ + 6u⁵)): zero velocity and acceleration at every key,
-           so keys are natural basic-period boundaries and no joint overshoots its keys.
-  spline   one quintic spline through the keys between stops (the ends and keys with a hold),
-           with zero velocity and acceleration at each stop: C² (indeed C⁴), passing through the
-           other keys without stopping, and starting and stopping as smoothly as a minimum-jerk
-           move (between two stops it is exactly one). A spline can overshoot between keys; a
-           compiled curve leaving a joint's range is an error.
+           so keys are natural basic-period boundaries.
+  spline   a C² curve through the keys that stops only at the ends and at keys with a hold.
+           Each segment is a quintic with zero acceleration at both keys; the velocity at a
+           key it passes is the shape-preserving (Fritsch–Carlson) slope of its neighbours,
+           zero where a joint turns back. So every joint moves monotonically between keys and
+           never overshoots them, and between two stops the segment is a minimum-jerk move.
 
 Bad files raise InputError naming the file, the field (e.g. `keyframes[3].pose.elbow_flx`) and
 the problem.
@@ -54,7 +54,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
 
 from styler.arm import JOINTS, Arm, load_arm
 from styler.errors import InputError
@@ -212,48 +211,52 @@ def compile_keyframes(spec: GestureSpec, arm: Arm | None = None) -> Trajectory:
 
 def evaluate_keyframes(spec: GestureSpec, times: np.ndarray) -> np.ndarray:
     """Joint positions (len(times), 9) of the gesture's curve at any times (clamped to its span)."""
-    t0 = spec.keyframes[0].t
-    times = np.clip(np.asarray(times, dtype=float), t0, t0 + spec.duration)
-    if spec.interpolation == "minjerk":
-        return _minjerk(spec, times)
-    return _spline(spec, times)
-
-
-def _stops(spec: GestureSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Breakpoint times and poses: each key, plus the end of its hold when it is held."""
-    times: list[float] = []
-    poses: list[tuple[float, ...]] = []
-    for key in spec.keyframes:
-        times.append(key.t)
-        poses.append(key.pose)
-        if key.until > key.t:
-            times.append(key.until)
-            poses.append(key.pose)
-    return np.array(times), np.array(poses)
-
-
-def _minjerk(spec: GestureSpec, times: np.ndarray) -> np.ndarray:
-    b, p = _stops(spec)
-    i = np.clip(np.searchsorted(b, times, side="right") - 1, 0, len(b) - 2)
-    u = np.clip((times - b[i]) / (b[i + 1] - b[i]), 0.0, 1.0)
-    s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
-    return p[i] + (p[i + 1] - p[i]) * s[:, None]
-
-
-def _spline(spec: GestureSpec, times: np.ndarray) -> np.ndarray:
     keys = spec.keyframes
-    # Start from the piecewise-constant "last key reached" curve: it is right on every hold.
-    key_t = np.array([k.t for k in keys])
-    poses = np.array([k.pose for k in keys])
-    out = poses[np.clip(np.searchsorted(key_t, times, side="right") - 1, 0, len(keys) - 1)]
-    stops = [0, *(k for k in range(1, len(keys) - 1) if keys[k].hold is not None), len(keys) - 1]
-    rest = [(1, np.zeros(len(JOINTS))), (2, np.zeros(len(JOINTS)))]
-    for a, b in pairwise(stops):
-        x = np.array([keys[a].until, *key_t[a + 1 : b + 1]])
-        curve = make_interp_spline(x, poses[a : b + 1], k=5, bc_type=(rest, rest), axis=0)
-        inside = (times >= x[0]) & (times <= x[-1])
-        out[inside] = curve(times[inside])
-    return out
+    t = np.clip(np.asarray(times, dtype=float), keys[0].t, keys[0].t + spec.duration)
+    q = np.array([k.pose for k in keys])
+    v = key_velocities(spec)
+    start = np.array([k.until for k in keys[:-1]])  # a segment leaves key i at the end of its hold
+    h = np.array([k.t for k in keys[1:]]) - start
+    i = np.clip(np.searchsorted(start, t, side="right") - 1, 0, len(start) - 1)
+    # Before a segment starts (a hold) u clips to 0, after it ends (the next key's hold) to 1.
+    u = np.clip((t - start[i]) / h[i], 0.0, 1.0)[:, None]
+    u3 = u**3
+    reach = u3 * (10.0 - 15.0 * u + 6.0 * u**2)  # quintic Hermite basis, zero end accelerations
+    leave = u - u3 * (6.0 - 8.0 * u + 3.0 * u**2)
+    arrive = -u3 * (4.0 - 7.0 * u + 3.0 * u**2)
+    return q[i] + (q[i + 1] - q[i]) * reach + h[i, None] * (v[i] * leave + v[i + 1] * arrive)
+
+
+SLOPE_CAP = 2.0
+"""Largest key velocity as a multiple of either neighbouring segment's mean slope: up to 15/7 a
+quintic segment with zero end accelerations stays monotone, so a spline never overshoots a key."""
+
+
+def key_velocities(spec: GestureSpec) -> np.ndarray:
+    """Joint velocities (keys, 9) the curve passes each key with: zero at stops and for minjerk.
+
+    For a spline, a key that is not a stop gets the Fritsch–Carlson (PCHIP) slope: the weighted
+    harmonic mean of the mean slopes of the segments either side, zero where a joint changes
+    direction, capped at SLOPE_CAP times the smaller one.
+    """
+    keys = spec.keyframes
+    q = np.array([k.pose for k in keys])
+    v = np.zeros_like(q)
+    if spec.interpolation != "spline" or len(keys) < 3:
+        return v
+    h = np.array([b.t - a.until for a, b in pairwise(keys)])[:, None]
+    slope = np.diff(q, axis=0) / h
+    left, right = slope[:-1], slope[1:]
+    w1 = 2.0 * h[1:] + h[:-1]
+    w2 = h[1:] + 2.0 * h[:-1]
+    same = left * right > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mean = np.where(same, (w1 + w2) / (w1 / left + w2 / right), 0.0)
+    cap = SLOPE_CAP * np.minimum(np.abs(left), np.abs(right))
+    inner = np.clip(mean, -cap, cap)
+    moving = np.array([k.hold is None for k in keys[1:-1]])[:, None]
+    v[1:-1] = np.where(moving, inner, 0.0)
+    return v
 
 
 def _check_overshoot(spec: GestureSpec, arm: Arm, times: np.ndarray, q: np.ndarray) -> None:

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from scipy.linalg import solve_banded
 from scipy.spatial.transform import Rotation
 
 from styler.errors import InputError
@@ -275,7 +274,7 @@ or Spine3 elsewhere), the pelvis the joint where the spine and both upper legs b
 _SIDES = {"right": ("R", "Right"), "left": ("L", "Left")}
 _MIRROR = np.array([1.0, -1.0, 1.0])
 _BEND_BLEND = np.sin(np.radians([5.0, 15.0]))  # elbow bend over which the hinge turns geometric
-_PLANE_TIME = 0.01  # s, time constant of the shoulder's singularity-robust flex (see _flex_plane)
+_SINGULAR = np.sin(np.radians(25.0))  # arm this close to the shoulder axis: flex interpolated
 
 
 @dataclass(frozen=True)
@@ -408,31 +407,29 @@ def _sternum(relative: np.ndarray) -> np.ndarray:
     return np.column_stack([flex, np.arctan2(g[:, 1], g[:, 0])])
 
 
-def _flex_plane(upper: np.ndarray, dt: float) -> np.ndarray:
+def _flex_plane(upper: np.ndarray) -> np.ndarray:
     """shoulder_flex (n,) for upper-arm directions (n, 3) in the chest frame, continuous in time.
 
-    Flex picks the plane through the shoulder axis (chest y) that holds the arm: exactly
-    atan2(x, -z) of the arm's direction, unless the arm nears the shoulder axis (straight out to
-    the side), where that plane is undefined and the robot is singular (flex and rot turn about
-    the same line). The plane's doubled angle is weighted by its reliability |(x, z)|² and
-    smoothed with a penalty on its change per frame (time constant `_PLANE_TIME`): well-defined
-    frames keep their exact plane, near-singular ones take it from their neighbours, so flex
-    stays continuous at a direction cost of at most the arm's small distance from the axis.
-    The arm may then pass the side with abduction above π/2 rather than flipping flex by π.
+    Flex picks the plane through the shoulder axis (chest y) that holds the arm: atan2(x, -z) of
+    the arm's direction, defined up to π (the same plane, abduction then runs past π/2), and
+    singular on the axis (arm straight out to the side), where flex and rot turn about the same
+    line. Close to the axis the exact plane swings wildly with tiny offsets (passing 5° behind it
+    turns the plane by ~π), so frames nearer than `_SINGULAR` take the plane interpolated between
+    the last and next frame outside, by the smaller turn: the arm then passes the side with
+    abduction through π/2, and the direction error there is below the distance from the axis.
     """
-    zeta = -upper[:, 2] + 1j * upper[:, 0]
-    weight = np.abs(zeta) ** 2 + 1e-9
-    smooth = (_PLANE_TIME / dt) ** 2
-    n = len(zeta)
-    bands = np.zeros((3, n))
-    bands[0, 1:] = bands[2, :-1] = -smooth
-    bands[1] = weight + smooth * np.r_[0.0, np.ones(n - 1)] + smooth * np.r_[np.ones(n - 1), 0.0]
-    plane = solve_banded((1, 1), bands, zeta**2 + 1e-9)
-    return np.unwrap(np.angle(plane)) / 2
+    x, z = upper[:, 0], -upper[:, 2]
+    r = np.hypot(x, z)
+    n = len(r)
+    outside = np.flatnonzero(r >= _SINGULAR)
+    if len(outside) == 0:
+        k = int(np.argmax(r))
+        return np.full(n, np.arctan2(x[k], z[k]) if r[k] > 1e-9 else 0.0)
+    turns = np.unwrap(2 * np.arctan2(x[outside], z[outside])) / 2
+    return np.interp(np.arange(n), outside, turns)
 
 
-def _shoulder(upper: np.ndarray, medial: np.ndarray,
-              dt: float) -> tuple[np.ndarray, np.ndarray]:
+def _shoulder(upper: np.ndarray, medial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """shoulder_flex, shoulder_abd, shoulder_rot (n, 3) and the robot upper-arm frame they give.
 
     `upper` is the arm's direction and `medial` the elbow's hinge direction (robot upper-arm +y),
@@ -440,7 +437,7 @@ def _shoulder(upper: np.ndarray, medial: np.ndarray,
     """
     z = -upper
     target = np.stack([np.cross(medial, z), medial, z], axis=-1)
-    plane = _flex_plane(upper, dt)
+    plane = _flex_plane(upper)
     best = None
     for flex in (plane, plane + np.pi):
         across = np.column_stack([np.sin(flex), np.zeros_like(flex), -np.cos(flex)])
@@ -531,7 +528,7 @@ def retarget(bvh: Bvh, side: Side = "right") -> np.ndarray:
     medial = w * geometric + (1 - w) * skeleton
     medial = _unit(medial - np.sum(medial * upper, axis=1, keepdims=True) * upper)
 
-    shoulder, upper_frame = _shoulder(upper, medial, bvh.frame_time)
+    shoulder, upper_frame = _shoulder(upper, medial)
     forearm_frame = upper_frame @ _rot(1, -elbow)
     hand_frame = _body_frame(-fingers, palm)
     wrist = Rotation.from_matrix(np.swapaxes(forearm_frame, -1, -2) @ hand_frame).as_euler("ZXY")

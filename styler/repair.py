@@ -15,12 +15,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from styler.arm import Arm, load_arm
-from styler.check import CheckLimits, Report, check
+from styler.check import DEFAULT_LIMITS, CheckLimits, Report, check
 from styler.errors import InputError
 from styler.trajectory import Trajectory
 
 PATH_KINDS = frozenset({"limit", "collision"})
-"""Violations of the path itself, which no retiming changes."""
+"""Violations of the path itself, which no retiming changes (unless found on the simulated
+arm's path, which lags differently at another speed)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -63,7 +64,7 @@ def repair(
     trajectory: Trajectory,
     style_fn: Callable[[float], Trajectory] | None = None,
     arm: Arm | None = None,
-    limits: CheckLimits = CheckLimits(),
+    limits: CheckLimits = DEFAULT_LIMITS,
     *,
     intensity: float = 1.0,
     max_slowdown: float = 4.0,
@@ -97,7 +98,7 @@ def repair(
         k, fixed, report = retimed
         return RepairResult(True, fixed, k, asked, asked, report, original,
                             f"{why}: slowed down {k:.3f}×", search.checks)
-    cannot = (f"{why}: slowing cannot help (path violation)" if original.kinds & PATH_KINDS
+    cannot = (f"{why}: slowing cannot help (path violation)" if _on_path(original)
               else f"{why}: still infeasible slowed down {max_slowdown:g}×")
     if style_fn is None:
         return RepairResult(False, None, 1.0, None, None, original, original,
@@ -158,7 +159,7 @@ class _Search:
         report = self.check(trajectory)
         if report.feasible:
             return True
-        if report.kinds & PATH_KINDS or self.max_slowdown <= 1.0:
+        if _on_path(report) or self.max_slowdown <= 1.0:
             return False
         return self.check(slowed(trajectory, self.max_slowdown)).feasible
 
@@ -166,7 +167,7 @@ class _Search:
         self, trajectory: Trajectory, report: Report
     ) -> tuple[float, Trajectory, Report] | None:
         """Smallest feasible k (with its trajectory and report) for an infeasible trajectory."""
-        if report.kinds & PATH_KINDS or self.max_slowdown <= 1.0:
+        if _on_path(report) or self.max_slowdown <= 1.0:
             return None
         hi = self.max_slowdown
         best = slowed(trajectory, hi)
@@ -185,12 +186,18 @@ class _Search:
         return hi, best, best_report
 
 
+def _on_path(report: Report) -> bool:
+    """Whether the trajectory's own path breaks a limit or collides."""
+    return any(v.kind in PATH_KINDS and v.source == "path" for v in report.violations)
+
+
 def _summary(report: Report) -> str:
     """`torque at elbow_flex, limit at wrist_dev` — the kinds and where, in order of appearance."""
     seen: dict[str, list[str]] = {}
     for v in report.violations:
         where = seen.setdefault(v.kind, [])
-        if v.joint not in where:
-            where.append(v.joint)
+        name = v.joint + (" (simulated)" if v.kind == "collision" and v.source != "path" else "")
+        if name not in where:
+            where.append(name)
     return ", ".join(f"{kind} at {'/'.join(w) if kind != 'collision' else ' & '.join(w)}"
                      for kind, w in seen.items())

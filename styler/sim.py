@@ -9,6 +9,7 @@ clamped at ±stall torque like the PWM limit, joint damping = back-EMF slope).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -55,13 +56,17 @@ def simulate(
     control_rate: float = 100.0,
     start: np.ndarray | None = None,
     hold: float = 0.0,
+    contacts: bool = True,
 ) -> SimResult:
     """Play `trajectory` on the simulated servos and record every physics step.
 
     Goals are the trajectory's spline at the control ticks t0 + k/control_rate, each held until
     the next tick (the goal stream the hardware sends). The arm starts at rest at `start` (9,)
     or, by default, where servos holding the first goal settle under gravity. `hold` seconds are
-    simulated after the end with the last goal held.
+    simulated after the end with the last goal held. `contacts=False` lets the arm pass through
+    the table and body (the check does, to see how the servos follow the path on its own).
+    Goals outside a joint's range are clamped to it by MuJoCo; a real servo refuses them and
+    keeps its last goal (the check reports them as limit violations either way).
     """
     arm = arm or load_arm()
     if not (np.isfinite(control_rate) and control_rate > 0):
@@ -69,6 +74,9 @@ def simulate(
     if not (np.isfinite(hold) and hold >= 0):
         raise InputError(f"must be non-negative, got {hold:g} s", field="hold")
     model = arm.model
+    if not contacts:
+        model = copy.copy(model)
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     dt = float(model.opt.timestep)
     qadr, dadr, act = arm.qpos_index, arm.dof_index, _actuators(arm)
     t0 = float(trajectory.times[0])

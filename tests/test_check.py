@@ -1,0 +1,424 @@
+"""The physics check against hand-computed physics and trajectories built to pass or fail."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import keyed_motion
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from styler.arm import JOINTS
+from styler.check import (
+    CheckLimits,
+    check,
+    format_report,
+    required_torques,
+)
+from styler.errors import InputError
+from styler.servos import SERVOS
+from styler.trajectory import Trajectory
+
+G = 9.81
+FAST = CheckLimits(simulate=False)
+J = {name: i for i, name in enumerate(JOINTS)}
+
+
+def _sine(joint: str, centre: float, amplitude: float, omega: float, duration: float,
+          base: np.ndarray, rate: float = 100.0) -> Trajectory:
+    t = np.linspace(0.0, duration, round(duration * rate) + 1)
+    q = np.tile(base, (len(t), 1))
+    q[:, J[joint]] = centre + amplitude * np.sin(omega * t)
+    return Trajectory(t, q)
+
+
+def _hold(pose: np.ndarray, duration: float = 2.0, rate: float = 100.0) -> Trajectory:
+    t = np.linspace(0.0, duration, round(duration * rate) + 1)
+    return Trajectory(t, np.tile(pose, (len(t), 1)))
+
+
+def _servo(arm, joint: str):
+    return arm.servos[J[joint]]
+
+
+def _chain_origin(model, body: int) -> np.ndarray:
+    """Body origin at the all-zero pose, summing body_pos up the tree (all frames unrotated)."""
+    p = np.zeros(3)
+    while body:
+        assert np.allclose(model.body_quat[body], [1, 0, 0, 0])
+        p += model.body_pos[body]
+        body = model.body_parentid[body]
+    return p
+
+
+def _subtree(model, root: int) -> list[int]:
+    return [b for b in range(model.nbody) if _descends(model, b, root)]
+
+
+def _descends(model, b: int, root: int) -> bool:
+    while b:
+        if b == root:
+            return True
+        b = model.body_parentid[b]
+    return False
+
+
+def _elbow_lumped(model):
+    """Mass moment Σm·d (kg·m) and inertia Σ(I_yy + m·d²) (kg·m²) about the elbow axis of the
+    bodies beyond it, at zero wrist angles (their COMs lie on the forearm axis)."""
+    forearm = model.body("forearm").id
+    first, inertia = 0.0, 0.0
+    origin = _chain_origin(model, forearm)
+    for b in _subtree(model, forearm):
+        assert np.allclose(model.body_iquat[b], [1, 0, 0, 0])
+        com = _chain_origin(model, b) + model.body_ipos[b] - origin
+        assert abs(com[0]) < 1e-12 and abs(com[1]) < 1e-12
+        d = -com[2]
+        first += model.body_mass[b] * d
+        inertia += model.body_inertia[b, 1] + model.body_mass[b] * d**2
+    return first, inertia
+
+
+def _twist_inertia(arm, pose) -> float:
+    """Inertia (kg·m²) about the vertical sternum_twist axis at `pose`: Σ R·I·Rᵀ + m·r² over the
+    bodies the joint carries, from their COM frames (forward kinematics only)."""
+    model = arm.model
+    data = mujoco.MjData(model)
+    data.qpos[arm.qpos_index] = pose
+    mujoco.mj_kinematics(model, data)
+    axis = data.xanchor[model.joint("sternum_twist").id]
+    total = 0.0
+    for b in _subtree(model, model.body("chest").id):
+        rot = data.ximat[b].reshape(3, 3)
+        inertia = rot @ np.diag(model.body_inertia[b]) @ rot.T
+        r = data.xipos[b] - axis
+        total += inertia[2, 2] + model.body_mass[b] * (r[0] ** 2 + r[1] ** 2)
+    return total
+
+
+# --- required torque against hand-computed dynamics ------------------------------------------
+
+
+def test_elbow_torque_is_gravity_plus_inertia_plus_friction(arm):
+    model = arm.model
+    first, inertia = _elbow_lumped(model)
+    s = _servo(arm, "elbow_flex")
+    inertia += s.armature
+    omega = math.pi
+    traj = _sine("elbow_flex", 0.8, 0.5, omega, 4.0, np.zeros(9))
+    p = required_torques(traj, arm)
+    theta = 0.8 + 0.5 * np.sin(omega * p.times)
+    qd = 0.5 * omega * np.cos(omega * p.times)
+    qdd = -0.5 * omega**2 * np.sin(omega * p.times)
+    expected = inertia * qdd + first * G * np.sin(theta) + s.friction * np.sign(qd)
+    sel = (p.times > 0.1) & (p.times < 3.9) & (np.abs(qd) > 0.05)
+    peak = np.abs(expected[sel]).max()
+    assert np.abs(p.torque[sel, J["elbow_flex"]] - expected[sel]).max() < 0.01 * peak
+    assert p.torque[sel, J["elbow_flex"]].max() == pytest.approx(expected[sel].max(), rel=0.01)
+    # the actuator (PWM) side adds back-EMF damping b·ω on top of the mechanical torque
+    b = s.stall_torque / (s.no_load_speed_rpm * 2 * math.pi / 60)
+    assert model.dof_damping[arm.dof_index[J["elbow_flex"]]] == pytest.approx(b, rel=1e-3)
+
+
+def test_twist_torque_is_pure_inertia(arm):
+    inertia = _twist_inertia(arm, arm.rest_pose()) + _servo(arm, "sternum_twist").armature
+    omega = 2 * math.pi
+    traj = _sine("sternum_twist", 0.0, 0.3, omega, 3.0, arm.rest_pose())
+    p = required_torques(traj, arm)
+    qd = 0.3 * omega * np.cos(omega * p.times)
+    expected = -inertia * 0.3 * omega**2 * np.sin(omega * p.times) + 0.03 * np.sign(qd)
+    sel = (p.times > 0.1) & (p.times < 2.9) & (np.abs(qd) > 0.05)
+    assert np.abs(p.torque[sel, J["sternum_twist"]] - expected[sel]).max() < (
+        0.01 * inertia * 0.3 * omega**2)
+
+
+@settings(max_examples=8, deadline=None)
+@given(k=st.floats(1.0, 4.0))
+def test_slowing_down_divides_inertial_torque_by_k_squared(arm, k):
+    """sternum_twist is vertical: its torque is inertia plus friction, so k-times slower needs
+    1/k² of the inertial part at the corresponding instant."""
+    base = _sine("sternum_twist", 0.0, 0.3, 2 * math.pi, 2.0, arm.rest_pose())
+    slow = base.replace(times=k * base.times)
+    fast_p = required_torques(base, arm)
+    slow_p = required_torques(slow, arm)
+    t = np.linspace(0.2, 1.8, 33)
+    j = J["sternum_twist"]
+    moving = np.abs(np.interp(t, fast_p.times, fast_p.velocity[:, j])) > 0.5
+    friction = 0.03 * np.sign(np.interp(t, fast_p.times, fast_p.velocity[:, j]))
+    fast_tau = np.interp(t, fast_p.times, fast_p.torque[:, j]) - friction
+    slow_tau = np.interp(k * t, slow_p.times, slow_p.torque[:, j]) - friction
+    assert slow_tau[moving] == pytest.approx(fast_tau[moving] / k**2, abs=0.02)
+
+
+def test_band_is_the_derated_torque_speed_line(arm):
+    traj = _sine("wrist_pron", 0.0, 0.8, 4.0, 2.0, arm.rest_pose())
+    limits = CheckLimits(derate=0.7, simulate=False)
+    p = required_torques(traj, arm, limits=limits)
+    spec = SERVOS["XL430-W250"]  # 1.5 N·m stall, 61 rpm at 12 V
+    ratio = p.velocity[:, J["wrist_pron"]] / (61 * 2 * math.pi / 60)
+    assert spec.stall_torque == 1.5
+    assert p.band_hi[:, J["wrist_pron"]] == pytest.approx(0.7 * 1.5 * (1 - ratio))
+    assert p.band_lo[:, J["wrist_pron"]] == pytest.approx(-0.7 * 1.5 * (1 + ratio))
+    times, tau, lo, hi = p  # the plot's torque panel
+    assert tau is p.torque and lo is p.band_lo and hi is p.band_hi and times is p.times
+
+
+def test_smoothing_removes_quantisation_noise(arm):
+    t = np.arange(0.0, 4.0001, 0.01)
+    q = np.zeros((len(t), 9))
+    theta = 0.8 + 0.5 * np.sin(math.pi * t)
+    tick = 2 * math.pi / 4096
+    q[:, J["elbow_flex"]] = np.round(theta / tick) * tick
+    first, inertia = _elbow_lumped(arm.model)
+    inertia += _servo(arm, "elbow_flex").armature
+
+    def error(limits):
+        p = required_torques(Trajectory(t, q), arm, limits=limits)
+        qd = 0.5 * math.pi * np.cos(math.pi * p.times)
+        th = 0.8 + 0.5 * np.sin(math.pi * p.times)
+        expected = (-inertia * 0.5 * math.pi**2 * np.sin(math.pi * p.times)
+                    + first * G * np.sin(th) + 0.03 * np.sign(qd))
+        sel = (p.times > 0.2) & (p.times < 3.8) & (np.abs(qd) > 0.05)
+        return np.abs(p.torque[sel, J["elbow_flex"]] - expected[sel]).max() / first / G
+
+    assert error(CheckLimits(smoothing_cutoff=5.0)) < 0.03
+    assert error(CheckLimits()) > 0.3  # interpolating every tick step: why smoothing exists
+
+
+# --- each check fires on a trajectory built to violate it, and not on its twin ---------------
+
+
+def test_rest_hold_is_feasible(arm):
+    report = check(_hold(arm.rest_pose(), 1.0), arm)
+    assert report.feasible and report.violations == ()
+
+
+def test_limit_margin(arm):
+    upper = arm.upper[J["wrist_pron"]]
+    inside_margin = keyed_motion([{}, {"wrist_pron": upper - 0.01}, {}], [0, 1.0, 2.0])
+    clear = keyed_motion([{}, {"wrist_pron": upper - 0.05}, {}], [0, 1.0, 2.0])
+    bad = check(inside_margin, arm, limits=FAST)
+    good = check(clear, arm, limits=FAST)
+    assert bad.kinds == {"limit"}
+    (v,) = bad.violations
+    assert v.joint == "wrist_pron" and v.limit == pytest.approx(upper - 0.02)
+    assert v.value == pytest.approx(upper - 0.01, abs=1e-4)
+    assert v.worst_time == pytest.approx(1.0, abs=0.01)
+    assert bad.joint("wrist_pron").min_limit_margin == pytest.approx(0.01, abs=1e-4)
+    assert bad.joint("wrist_pron").range_max == pytest.approx(upper - 0.01, abs=1e-4)
+    assert good.feasible
+    assert good.joint("wrist_pron").min_limit_margin == pytest.approx(0.05, abs=1e-4)
+
+
+def test_outside_the_range_gives_negative_margin(arm):
+    lower = arm.lower[J["wrist_dev"]]
+    traj = keyed_motion([{}, {"wrist_dev": lower - 0.03}, {}], [0, 1.0, 2.0])
+    report = check(traj, arm, limits=FAST)
+    assert report.joint("wrist_dev").min_limit_margin == pytest.approx(-0.03, abs=1e-4)
+    assert any(v.kind == "limit" and v.joint == "wrist_dev" and v.value < v.limit
+               for v in report.violations)
+
+
+def test_a_long_violation_is_one_episode(arm):
+    upper = arm.upper[J["wrist_pron"]]
+    traj = keyed_motion([{}, {"wrist_pron": upper - 0.01}, {"wrist_pron": upper - 0.01}, {}],
+                        [0, 1.0, 4.0, 5.0])
+    report = check(traj, arm, limits=FAST)
+    (v,) = report.violations
+    # min-jerk h(u) = 10u³ − 15u⁴ + 6u⁵ enters the margin zone at h = 1 − 0.01/(upper − 0.01)
+    enter = 1 - 0.01 / (upper - 0.01)
+    roots = np.roots([6, -15, 10, 0, 0, -enter])
+    u = min(r.real for r in roots if abs(r.imag) < 1e-9 and 0 < r.real < 1)
+    expected = 3.0 + 2 * (1 - u)
+    assert v.duration == pytest.approx(expected, abs=2 / report.rate)
+    assert v.count == pytest.approx(expected * report.rate, abs=2)
+    lines = [line for line in format_report(report).splitlines() if "wrist_pron" in line]
+    assert len(lines) == 2  # the table row and one violation line
+
+
+def test_speed_against_no_load_speed(arm):
+    s = _servo(arm, "wrist_pron")
+    base = arm.rest_pose()
+    amplitude = 0.6
+    fast = _sine("wrist_pron", 0.0, amplitude, 1.2 * s.no_load_speed / amplitude, 2.0, base,
+                 rate=200)
+    slow = _sine("wrist_pron", 0.0, amplitude, 0.5 * s.no_load_speed / amplitude, 2.0, base)
+    bad = check(fast, arm, limits=FAST)
+    speeding = [v for v in bad.violations if v.kind == "velocity"]
+    assert speeding and {v.joint for v in speeding} == {"wrist_pron"}
+    assert max(v.value for v in speeding) == pytest.approx(1.2 * s.no_load_speed, rel=0.01)
+    assert speeding[0].limit == pytest.approx(0.9 * s.no_load_speed)
+    assert bad.joint("wrist_pron").peak_velocity == pytest.approx(1.2 * s.no_load_speed,
+                                                                  rel=0.01)
+    assert check(slow, arm, limits=FAST).feasible
+
+
+def test_absolute_velocity_limit(arm):
+    traj = _sine("wrist_pron", 0.0, 0.5, 2.0, 2.0, arm.rest_pose())  # peak 1 rad/s
+    assert check(traj, arm, limits=CheckLimits(simulate=False, velocity_limit=1.2)).feasible
+    capped = check(traj, arm, limits=CheckLimits(simulate=False, velocity_limit=0.8))
+    assert capped.kinds == {"velocity"}
+    assert capped.joint("wrist_pron").velocity_limit == 0.8
+
+
+def test_peak_torque_from_inertia(arm):
+    """A small fast twist needs I·A·ω² at rest-speed instants: 1.3× the derated stall fails,
+    0.5× passes (sternum_twist is vertical, so gravity adds nothing)."""
+    inertia = _twist_inertia(arm, arm.rest_pose()) + _servo(arm, "sternum_twist").armature
+    stall = _servo(arm, "sternum_twist").stall_torque
+    amplitude = 0.05
+
+    def shake(fraction):
+        omega = math.sqrt(fraction * 0.8 * stall / (inertia * amplitude))
+        return _sine("sternum_twist", 0.0, amplitude, omega, 1.5, arm.rest_pose(), rate=200)
+
+    peak = np.abs(required_torques(shake(1.3), arm).torque[:, J["sternum_twist"]]).max()
+    assert peak == pytest.approx(1.3 * 0.8 * stall, rel=0.02)
+    bad = check(shake(1.3), arm, limits=FAST)
+    assert "torque" in bad.kinds and "velocity" not in bad.kinds
+    torque = [v for v in bad.violations if v.kind == "torque"]
+    assert {v.joint for v in torque} == {"sternum_twist"}
+    assert all(v.value > v.limit and v.value <= peak + 1e-9 for v in torque)
+    assert bad.joint("sternum_twist").peak_torque > bad.joint("sternum_twist").torque_limit
+    good = check(shake(0.5), arm, limits=FAST)
+    assert "torque" not in good.kinds
+    assert good.joint("sternum_twist").peak_torque <= good.joint("sternum_twist").torque_limit
+
+
+def _sternum_gravity(arm, pose) -> float:
+    """|Gravity torque| about sternum_flex from the subtree's COM (kinematics only)."""
+    model = arm.model
+    data = mujoco.MjData(model)
+    data.qpos[arm.qpos_index] = pose
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    b = model.body("sternum").id
+    lever = data.subtree_com[b][0] - data.xanchor[model.joint("sternum_flex").id][0]
+    return abs(model.body_subtreemass[b] * G * lever)
+
+
+def test_rms_torque_of_a_gravity_hold(arm):
+    leaning = arm.rest_pose()
+    leaning[[J["sternum_flex"], J["shoulder_flex"], J["elbow_flex"]]] = [0.6, 1.57, 1.0]
+    upright = leaning.copy()
+    upright[J["sternum_flex"]] = 0.0
+    continuous = _servo(arm, "sternum_flex").continuous_torque
+    hold = _sternum_gravity(arm, leaning)
+    assert 1.3 * continuous < hold < 0.8 * 0.8 * 10.6  # built to fail RMS, not peak
+    assert _sternum_gravity(arm, upright) < 0.9 * continuous
+    bad = check(_hold(leaning), arm)
+    assert bad.kinds == {"rms_torque"}
+    (v,) = bad.violations
+    assert v.joint == "sternum_flex"
+    assert v.value == pytest.approx(hold, rel=0.01)
+    assert v.limit == pytest.approx(0.2 * 10.6)
+    assert bad.joint("sternum_flex").rms_torque == pytest.approx(hold, rel=0.01)
+    assert check(_hold(upright), arm).feasible
+
+
+def test_collision_with_the_table(arm):
+    into = keyed_motion([{}, {"elbow_flex": 1.0}, {}], [0, 1.5, 3.0])
+    short = keyed_motion([{}, {"elbow_flex": 0.45}, {}], [0, 1.5, 3.0])
+    bad = check(into, arm, limits=FAST)
+    assert bad.kinds == {"collision"}
+    assert {v.joint for v in bad.violations} == {"table/hand"}
+    # an independent scan of the same instants with MuJoCo's full position pass
+    data = mujoco.MjData(arm.model)
+    deepest = 0.0
+    for t in np.linspace(0, 3.0, 601):
+        data.qpos[arm.qpos_index] = into.at(np.array([t]))[0]
+        mujoco.mj_fwdPosition(arm.model, data)
+        if data.ncon:
+            deepest = max(deepest, -data.contact.dist[: data.ncon].min())
+    assert max(v.value for v in bad.violations) == pytest.approx(deepest, rel=1e-6)
+    assert check(short, arm, limits=FAST).feasible
+
+
+def test_collision_tolerance(arm):
+    into = keyed_motion([{}, {"elbow_flex": 1.0}, {}], [0, 1.5, 3.0])
+    depth = max(v.value for v in check(into, arm, limits=FAST).violations)
+    tolerant = CheckLimits(simulate=False, collision_tolerance=depth + 1e-3)
+    assert check(into, arm, limits=tolerant).feasible
+
+
+def test_tracking_of_a_step_fails_and_of_a_slow_move_passes(arm):
+    t = np.linspace(0, 1.5, 151)
+    q = np.tile(arm.rest_pose(), (len(t), 1))
+    q[:, J["sternum_twist"]] = np.where(t < 0.5, 0.0, -0.6)  # turning right: hand backward
+    step = check(Trajectory(t, q), arm)
+    assert "tracking" in step.kinds
+    tracking = [v for v in step.violations if v.kind == "tracking"]
+    # the servo cannot outrun its no-load speed: 0.6 rad takes ≥ 0.6/ω0, so half the step
+    # remains as shape error whatever lag is removed
+    assert max(v.value for v in tracking) > 0.3
+    assert all(v.source == "simulated" for v in tracking)
+    slow = keyed_motion([{}, {"sternum_twist": -0.4}, {}], [0, 2.0, 4.0])
+    report = check(slow, arm)
+    assert report.feasible
+    twist = report.joint("sternum_twist")
+    assert twist.tracking_shape < 0.03
+    assert twist.tracking_max >= twist.tracking_shape - 1e-12
+    assert 0.0 <= twist.tracking_lag <= 0.12
+
+
+def test_simulation_can_be_skipped(arm):
+    report = check(_hold(arm.rest_pose(), 0.5), arm, limits=FAST)
+    assert report.control_rate is None
+    assert all(j.tracking_rmse is None and j.saturation is None for j in report.joints)
+
+
+def test_neutral_wave_is_comfortably_feasible(arm):
+    side = {"shoulder_abd": 0.8}
+    up = {"shoulder_flex": 0.3, "shoulder_abd": 1.2, "elbow_flex": 1.7}
+    left = {**up, "shoulder_rot": -0.35, "wrist_dev": 0.25}
+    right = {**up, "shoulder_rot": 0.35, "wrist_dev": -0.4}
+    keys = [{}, side, up, left, right, left, right, up, side, {}]
+    times = np.cumsum([0, 0.7, 0.8, 0.35, 0.45, 0.45, 0.45, 0.35, 0.8, 0.7]).tolist()
+    report = check(keyed_motion(keys, times), arm)
+    assert report.feasible, format_report(report)
+    for j in report.joints:
+        assert j.peak_torque < 0.9 * j.torque_limit
+        assert j.tracking_shape < 0.6 * report.limits.tracking_tolerance
+
+
+# --- the report as data and text --------------------------------------------------------------
+
+
+def test_report_to_dict_is_json_with_si_fields(arm):
+    upper = arm.upper[J["wrist_pron"]]
+    traj = keyed_motion([{}, {"wrist_pron": upper - 0.01}, {}], [0, 1.0, 2.0])
+    report = check(traj, arm)
+    data = json.loads(json.dumps(report.to_dict()))
+    assert data["feasible"] is False
+    assert [j["name"] for j in data["joints"]] == list(JOINTS)
+    for key in ("name", "peak_torque", "torque_limit", "rms_torque", "peak_velocity",
+                "velocity_limit", "min_limit_margin", "tracking_rmse"):
+        assert key in data["joints"][0]
+    for key in ("kind", "joint", "time", "value", "limit"):
+        assert key in data["violations"][0]
+    pron = data["joints"][J["wrist_pron"]]
+    assert pron["min_limit_margin"] == pytest.approx(0.01, abs=1e-4)
+    assert data["violations"][0]["kind"] == "limit"
+
+
+def test_format_report_shows_each_joint_and_violation(arm):
+    into = keyed_motion([{}, {"elbow_flex": 1.0}, {}], [0, 1.5, 3.0])
+    text = format_report(check(into, arm))
+    assert text.startswith("NOT feasible")
+    for name in JOINTS:
+        assert name in text
+    assert "table/hand" in text and "mm" in text
+
+
+@pytest.mark.parametrize("field, value", [
+    ("derate", 0.0), ("derate", 1.5), ("margin", -0.1), ("check_rate", 0.0),
+    ("velocity_limit", -1.0), ("tracking_tolerance", float("nan")), ("simulate", "yes"),
+])
+def test_bad_limits_raise_input_error(field, value):
+    with pytest.raises(InputError) as err:
+        CheckLimits(**{field: value})
+    assert err.value.field == field

@@ -1,0 +1,96 @@
+"""The MJCF model agrees with the servo registry and is read in radians."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import mujoco
+import numpy as np
+import pytest
+
+from styler.arm import JOINTS, load_arm
+from styler.servos import PWM_LIMIT, SERVOS, TICKS_PER_TURN
+
+REL = 1e-3
+
+
+@pytest.fixture(scope="module")
+def spec_and_model():
+    arm = load_arm()
+    spec = mujoco.MjSpec.from_file(str(arm.path))
+    return arm, spec, arm.model
+
+
+def _classes(spec) -> dict[str, str]:
+    return {j.name: j.classname.name for j in spec.joints}
+
+
+def test_nine_hinge_joints_in_order(spec_and_model):
+    _, _, model = spec_and_model
+    assert tuple(model.joint(i).name for i in range(model.njnt)) == JOINTS
+    assert all(model.jnt_type[i] == mujoco.mjtJoint.mjJNT_HINGE for i in range(model.njnt))
+    assert model.nu == len(JOINTS)
+
+
+def test_every_joint_class_is_a_registry_servo(spec_and_model):
+    _, spec, _ = spec_and_model
+    assert set(_classes(spec).values()) <= set(SERVOS)
+
+
+@pytest.mark.parametrize("joint", JOINTS)
+def test_joint_and_actuator_match_registry(spec_and_model, joint):
+    _, spec, model = spec_and_model
+    s = SERVOS[_classes(spec)[joint]]
+    j = model.joint(joint).id
+    dof = model.jnt_dofadr[j]
+    actuators = [a for a in range(model.nu) if model.actuator_trnid[a, 0] == j]
+    assert len(actuators) == 1
+    a = actuators[0]
+    # kp from the datasheet numbers, computed here from the firmware's PWM law
+    kp = s.position_p_gain / 128 * (TICKS_PER_TURN / (2 * math.pi)) / PWM_LIMIT * s.stall_torque
+    assert model.actuator_gainprm[a, 0] == pytest.approx(kp, rel=REL)
+    assert -model.actuator_biasprm[a, 1] == pytest.approx(kp, rel=REL)
+    assert model.actuator_biasprm[a, 2] == 0.0  # no derivative gain: damping is the back-EMF
+    assert model.actuator_forcelimited[a]
+    assert model.actuator_forcerange[a] == pytest.approx([-s.stall_torque, s.stall_torque],
+                                                         rel=REL)
+    assert model.dof_armature[dof] == pytest.approx(s.armature, rel=REL)
+    no_load = s.no_load_speed_rpm * 2 * math.pi / 60
+    assert model.dof_damping[dof] == pytest.approx(s.stall_torque / no_load, rel=REL)
+    assert model.dof_frictionloss[dof] == pytest.approx(s.friction, rel=REL)
+    assert model.actuator_gear[a, 0] == 1.0
+
+
+def test_ranges_are_radians_as_written(spec_and_model):
+    arm, _, model = spec_and_model
+    root = ET.parse(arm.path).getroot()
+    compiler = root.find("compiler")
+    assert compiler is not None and compiler.get("angle") == "radian"
+    written = {j.get("name"): [float(v) for v in j.get("range").split()]
+               for j in root.iter("joint") if j.get("name")}
+    for name in JOINTS:
+        lo, hi = model.jnt_range[model.joint(name).id]
+        assert (lo, hi) == pytest.approx(written[name], abs=1e-12)  # not converted from degrees
+        assert hi - lo < 2 * np.pi and abs(lo) < 2 * np.pi and abs(hi) < 2 * np.pi
+        assert lo < hi
+        assert model.jnt_limited[model.joint(name).id]
+
+
+def test_actuator_ctrlrange_is_the_joint_range(spec_and_model):
+    _, _, model = spec_and_model
+    for a in range(model.nu):
+        j = model.actuator_trnid[a, 0]
+        assert model.actuator_ctrlrange[a] == pytest.approx(model.jnt_range[j], abs=1e-12)
+
+
+def test_sites_exist(spec_and_model):
+    _, _, model = spec_and_model
+    for site in ("wrist", "hand"):
+        assert model.site(site).id >= 0
+
+
+def test_rest_pose_inside_ranges(spec_and_model):
+    arm, _, _ = spec_and_model
+    rest = arm.rest_pose()
+    assert np.all(rest >= arm.lower) and np.all(rest <= arm.upper)
