@@ -25,6 +25,7 @@ EXAMPLES = {
     "play": "styler play angry knock --sim",
     "check": "styler check angry knock --json",
     "list": "styler list --json",
+    "fake-bus": "styler fake-bus --ids 1-9 --log wire.jsonl --fault drop=3@2.0",
 }
 
 
@@ -250,6 +251,12 @@ def cmd_play(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fake_bus(args: argparse.Namespace) -> int:
+    from hw.fake.server import main as fake_bus
+
+    return fake_bus(args.rest)
+
+
 def cmd_not_built(what: str, issue: int) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         print(f"styler: {what} is not built yet (issue {issue}); nothing was run.",
@@ -337,6 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("list", "list the gestures and emotions in the library", cmd_list)
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
+    p = command("fake-bus", "emulate the arm's Dynamixel servos on a pseudo-terminal "
+                "(prints its path first)", cmd_fake_bus)
+    p.add_argument("rest", nargs=argparse.REMAINDER, help="see styler fake-bus --help")
+
     p = command("check", "check a styled gesture in MuJoCo against the arm and its servos",
                 cmd_check)
     _add_style_args(p)
@@ -375,6 +386,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line
     argv = [a for a in argv if a != "--debug"]
+    if argv[:1] == ["fake-bus"]:  # the emulator parses its own options (and --help)
+        from hw.fake.server import main as fake_bus
+
+        return fake_bus(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv, args.debug = argv, debug
