@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-from conftest import keyed_motion  # noqa: E402
+from conftest import keyed_motion
 
-from styler.arm import load_arm  # noqa: E402
-from styler.transform import learn, style  # noqa: E402
+from styler.arm import load_arm
+from styler.transform import learn, style
 
 
 def best(fn, repeat: int = 5) -> float:

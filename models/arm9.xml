@@ -96,10 +96,10 @@
           <inertial pos="0 0 0" mass="0.22" diaginertia="2e-4 2e-4 2e-4"/>
           <geom class="servo" type="box" size="0.025 0.017 0.034"/>
           <body name="shoulder_yoke">
-            <joint name="shoulder_abd" class="XM540-W270" axis="-1 0 0" range="-0.35 2.6"/>
+            <joint name="shoulder_abd" class="XM540-W270" axis="-1 0 0" range="-0.35 2.8"/>
             <inertial pos="0 0 -0.02" mass="0.05" diaginertia="2e-5 2e-5 2e-5"/>
             <body name="upper_arm">
-              <joint name="shoulder_rot" class="XM430-W350" axis="0 0 1" range="-1.4 1.2"/>
+              <joint name="shoulder_rot" class="XM430-W350" axis="0 0 1" range="-1.75 1.5"/>
               <inertial pos="0 0 -0.11" mass="0.34" diaginertia="0.0019 0.0019 0.0002"/>
               <geom name="upper_arm" type="capsule" fromto="0 0 -0.04 0 0 -0.19" size="0.032"/>
               <geom class="servo" type="box" pos="0 0 -0.2" size="0.018 0.024 0.028"/>
@@ -112,7 +112,7 @@
                   <geom name="forearm" type="capsule" fromto="0 0 -0.04 0 0 -0.15" size="0.028"/>
                   <site name="wrist" pos="0 0 -0.175"/>
                   <body name="wrist" pos="0 0 -0.175">
-                    <joint name="wrist_flex" class="XL430-W250" axis="1 0 0" range="-1.1 1.2"/>
+                    <joint name="wrist_flex" class="XL430-W250" axis="1 0 0" range="-1.3 1.2"/>
                     <inertial pos="0 0 0" mass="0.04" diaginertia="1e-5 1e-5 1e-5"/>
                     <body name="hand">
                       <joint name="wrist_dev" class="XC330-T288" axis="0 -1 0" range="-0.5 0.35"/>

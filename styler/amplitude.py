@@ -22,6 +22,10 @@ from styler.arm import CATEGORIES, CATEGORY_INDEX
 MIN_AMPLITUDE = 1e-3
 """Chord deviation (rad) below which a category counts as still: its ratio is 1."""
 
+RATIO_CAP = 4.0
+"""Largest amplitude ratio (and inverse) learned: beyond it a capture pair says more about a
+still neutral take than about the emotion."""
+
 
 def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
     """Per frame, the chord of its basic period: the straight line between period endpoints."""
@@ -43,9 +47,11 @@ def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> 
 
 
 def ratios(d_neutral: Mapping[str, float], d_emotional: Mapping[str, float]) -> dict[str, float]:
-    """d_E/d_N per category; 1 where the neutral category does not move (d_N ≈ 0)."""
+    """d_E/d_N per category, within [1/RATIO_CAP, RATIO_CAP]; 1 where the neutral category does
+    not move (d_N ≈ 0)."""
     return {
-        c: (d_emotional[c] / d_neutral[c] if d_neutral[c] > MIN_AMPLITUDE else 1.0)
+        c: (float(np.clip(d_emotional[c] / d_neutral[c], 1 / RATIO_CAP, RATIO_CAP))
+            if d_neutral[c] > MIN_AMPLITUDE else 1.0)
         for c in CATEGORIES
     }
 
@@ -63,9 +69,13 @@ def scale(
     bounds: np.ndarray,
     category_ratio: Mapping[str, float],
 ) -> np.ndarray:
-    """Positions with each category's deviation from its period chord scaled by its ratio."""
+    """Positions with each category's deviation from its period chord scaled by its ratio.
+
+    Angles beyond ±π, far outside every joint's range, are clipped there so the result stays a
+    valid trajectory; the physics check reports them as limit violations.
+    """
     chord = chords(times, positions, bounds)
     gain = np.ones(positions.shape[1])
     for c, idx in CATEGORY_INDEX.items():
         gain[idx] = category_ratio.get(c, 1.0)
-    return chord + (positions - chord) * gain
+    return np.clip(chord + (positions - chord) * gain, -np.pi, np.pi)

@@ -6,6 +6,7 @@ emotional take, against leaving the neutral take unchanged. Never tested on the 
 learned from. Errors (styled vs captured, and unchanged vs captured):
   * duration: |T_styled − T_captured| in seconds;
   * mean joint speed: |mean_t,j |θ̇| styled − same captured| in rad/s;
+  * mean wrist speed: the same for the wrist's linear speed (the paper's path), m/s;
   * amplitude: mean over categories of |d̄_c styled − d̄_c captured|, d̄ the mean chord deviation
     of the category over its basic periods (eq. 5), in rad;
   * DTW: dynamic-time-warping distance between the joint-angle sequences (rad per step).
@@ -23,13 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
+from styler.alignment import dtw
 from styler.amplitude import deviations
 from styler.arm import Arm, load_arm
 from styler.periods import Segmentation, segment
 from styler.trajectory import Trajectory
 from styler.transform import learn, style
 
-METRICS = ("duration", "mean_speed", "amplitude", "dtw")
+METRICS = ("duration", "mean_speed", "wrist_speed", "amplitude", "dtw")
 NEUTRAL_STYLE = "normal"
 DTW_RATE = 15.0  # Hz at which DTW compares sequences (cost grows with the square of the rate)
 
@@ -74,22 +76,15 @@ def mean_speed(traj: Trajectory) -> float:
     return float(np.mean(np.abs(np.gradient(traj.positions, traj.times, axis=0))))
 
 
+def wrist_speed(traj: Trajectory, arm: Arm) -> float:
+    """Mean linear speed of the wrist along its path, m/s."""
+    path = arm.site_path(traj.positions, "wrist")
+    return float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)) / traj.duration)
+
+
 def amplitudes(traj: Trajectory, arm: Arm, seg: Segmentation) -> np.ndarray:
     """Mean chord deviation per category over the motion's basic periods (rad)."""
     return deviations(traj.times, traj.positions, segment(traj, arm, seg)).mean(axis=0)
-
-
-def dtw(a: np.ndarray, b: np.ndarray) -> float:
-    """DTW distance between two (frames, joints) sequences, divided by n + m so that it does
-    not grow with their length (rad per step)."""
-    cost = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=2)
-    n, m = cost.shape
-    acc = np.full((n + 1, m + 1), np.inf)
-    acc[0, 0] = 0.0
-    for i in range(1, n + 1):
-        for j in range(1, m + 1):
-            acc[i, j] = cost[i - 1, j - 1] + min(acc[i - 1, j], acc[i, j - 1], acc[i - 1, j - 1])
-    return float(acc[n, m] / (n + m))
 
 
 @dataclass(frozen=True)
@@ -110,9 +105,10 @@ def errors(candidate: Trajectory, captured: Trajectory, arm: Arm,
     return {
         "duration": abs(candidate.duration - captured.duration),
         "mean_speed": abs(mean_speed(candidate) - mean_speed(captured)),
+        "wrist_speed": abs(wrist_speed(candidate, arm) - wrist_speed(captured, arm)),
         "amplitude": float(np.mean(np.abs(amplitudes(candidate, arm, seg)
                                           - amplitudes(captured, arm, seg)))),
-        "dtw": dtw(a.positions, b.positions),
+        "dtw": dtw(a.positions, b.positions).distance,
     }
 
 
@@ -122,6 +118,7 @@ def run(
     emotions: Sequence[str] | None = None,
     contents: Sequence[str] | None = None,
     style_kwargs: dict | None = None,
+    learn_kwargs: dict | None = None,
     arm: Arm | None = None,
 ) -> list[Case]:
     """All leave-one-content-out cases for the emotions present in at least two contents."""
@@ -150,7 +147,7 @@ def run(
                       and (not contents or c in contents))
         for source in have:
             transform = learn(get(source, NEUTRAL_STYLE), get(source, emotion), name=emotion,
-                              arm=arm)
+                              arm=arm, **(learn_kwargs or {}))
             for target in have:
                 if target == source:
                     continue
@@ -174,8 +171,8 @@ def ratios(cases: Sequence[Case]) -> dict[str, float]:
 
 def table(cases: Sequence[Case]) -> str:
     """A Markdown table of the ratios per emotion and overall."""
-    lines = ["| emotion | cases | duration | mean speed | amplitude | DTW |",
-             "|---|---:|---:|---:|---:|---:|"]
+    lines = ["| emotion | cases | duration | mean joint speed | mean wrist speed | amplitude "
+             "| DTW |", "|---|---:|---:|---:|---:|---:|---:|"]
     groups: dict[str, list[Case]] = defaultdict(list)
     for c in cases:
         groups[c.emotion].append(c)

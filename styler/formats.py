@@ -217,7 +217,7 @@ def transform_to_dict(t: Transform) -> dict[str, Any]:
         "name": t.name,
         "description": t.description,
         "speed": {
-            "template_period": "longest",
+            "template_period": t.settings.template_period,
             "neutral": _template_dict(t.speed_neutral),
             "emotional": _template_dict(t.speed_emotional),
             "duration_ratio": round(t.duration_ratio, 9),
@@ -230,7 +230,8 @@ def transform_to_dict(t: Transform) -> dict[str, Any]:
         },
         "settings": {"segmentation": {"mode": seg.mode, "smoothing": seg.smoothing,
                                       "min_period": seg.min_period,
-                                      "prominence": seg.prominence, "joint": seg.joint}},
+                                      "depth": seg.depth, "floor": seg.floor,
+                                      "joint": seg.joint}},
         "provenance": {
             "sources": [{"role": s.role, "file": s.file, "sha256": s.sha256}
                         for s in t.provenance.sources],
@@ -279,7 +280,8 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
     settings_doc = doc.get("settings", {}).get("segmentation", {})
     try:
         seg = Segmentation(**settings_doc)
-        settings = LearnSettings(seg, amp.get("source", "mean"))
+        settings = LearnSettings(seg, amp.get("source", "mean"),
+                                 sp.get("template_period", "longest"))
     except TypeError as e:
         raise InputError(str(e), source=source, field="settings") from None
     except InputError as e:

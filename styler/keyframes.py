@@ -192,7 +192,6 @@ def compile_keyframes(spec: GestureSpec, arm: Arm | None = None) -> Trajectory:
     n = max(2, round(spec.duration * spec.rate) + 1)
     times = spec.keyframes[0].t + np.linspace(0.0, spec.duration, n)
     positions = evaluate_keyframes(spec, times)
-    _check_overshoot(spec, arm, times, positions)
     return Trajectory(
         times=times,
         positions=positions,
@@ -250,29 +249,14 @@ def key_velocities(spec: GestureSpec) -> np.ndarray:
     w1 = 2.0 * h[1:] + h[:-1]
     w2 = h[1:] + 2.0 * h[:-1]
     same = left * right > 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mean = np.where(same, (w1 + w2) / (w1 / left + w2 / right), 0.0)
+    # (w1 + w2) / (w1/left + w2/right), written without dividing by a small slope
+    denominator = np.where(same, w1 * right + w2 * left, 1.0)
+    mean = np.where(same, (w1 + w2) * left * right / denominator, 0.0)
     cap = SLOPE_CAP * np.minimum(np.abs(left), np.abs(right))
     inner = np.clip(mean, -cap, cap)
     moving = np.array([k.hold is None for k in keys[1:-1]])[:, None]
     v[1:-1] = np.where(moving, inner, 0.0)
     return v
-
-
-def _check_overshoot(spec: GestureSpec, arm: Arm, times: np.ndarray, q: np.ndarray) -> None:
-    out = (q < arm.lower) | (q > arm.upper)
-    if not out.any():
-        return
-    k, j = np.argwhere(out)[0]
-    key_t = np.array([key.t for key in spec.keyframes])
-    i = int(np.clip(np.searchsorted(key_t, times[k]) - 1, 0, len(key_t) - 2))
-    raise InputError(
-        f"the {spec.interpolation} curve between keyframes[{i}] and keyframes[{i + 1}] leaves "
-        f"{JOINTS[j]}'s range [{arm.lower[j]:g}, {arm.upper[j]:g}] rad ({q[k, j]:.3f} rad at "
-        f"{times[k]:.2f} s); add a keyframe or use minjerk",
-        source=spec.source,
-        field="keyframes",
-    )
 
 
 # --- parsing -------------------------------------------------------------------------------

@@ -1,4 +1,47 @@
-"""BVH motion capture: reading, forward kinematics, and retargeting onto the arm (draft)."""
+"""Motion capture: read BVH files and retarget a captured arm onto the robot arm.
+
+`read_bvh` parses a file, `global_transforms` is the skeleton's forward kinematics, `retarget`
+turns the motion into the arm's 9 joint angles and `import_bvh` wraps them as a Trajectory.
+
+Retargeting is geometric (directions and frames; the BVH's Euler angles are never copied across,
+since its rest pose, bones along local X with joint orientations baked into the rotations, has
+nothing to do with the robot's zero pose: arm hanging, palm facing the thigh, thumb forward).
+BVH joints → robot angles, in robot axes (x forward, y left, z up):
+
+- pelvis frame: up from the pelvis (Hips) to its child toward the chest (Spine), left from the
+  right to the left upper leg (UpperLeg_R → UpperLeg_L); chest frame: up from the chest (Chest)
+  to the neck (Neck), left from the right to the left clavicle (Shoulder_R → Shoulder_L). Those
+  children are rigid in their parent, so clavicle or leg motion does not move the frames.
+- sternum_flex, sternum_twist: the chest frame in the pelvis frame as Ry(flex)·Rz(twist); flex
+  leans the chest's up axis to its sagittal projection, twist brings the forward axis closest.
+- shoulder_flex, shoulder_abd, shoulder_rot: the upper arm (UpperArm → LowerArm) and the elbow's
+  hinge (forearm × upper arm, LowerArm → Hand) in the chest frame, as Ry(−flex)·Rx(−abd)·Rz(rot)
+  with the arm along −z and the hinge along +y (arm9.xml). With the elbow nearly straight the
+  hinge comes from the skeleton's own elbow axis (fixed in the upper arm's local axes, found from
+  the file) so rot stays defined. Where the arm comes within `_SINGULAR` (20°) of the shoulder
+  axis (straight out sideways) the chain is singular; see `_shoulder`.
+- elbow_flex: the angle between the upper-arm and forearm bones, exactly.
+- wrist_pron, wrist_flex, wrist_dev: the hand frame in the robot's forearm frame (the one the
+  shoulder and elbow angles give) as Rz(pron)·Rx(flex)·Ry(−dev), so the hand's orientation is
+  reproduced exactly. Hand frame: fingers along the hand's bone (toward its End Site, or along its
+  own bone's axis when the End Site sits at the wrist, as in this dataset), palm normal along the
+  elbow's hinge axis in the hand's local axes (skeleton arms share local axes: with the local
+  rotations at zero the palm faces the body and the thumb points forward; checked on the data).
+- side="left": every direction is mirrored across the chest's sagittal plane (y → −y), so a left
+  arm drives the right-arm model with the same anatomical meaning.
+- Angles are continuous over time, shifted by whole turns (and, for the shoulder, chosen among
+  equivalent poses) to lie in the model's ranges where possible; never clamped: limits are the
+  physics check's business.
+
+Lost: lateral bend of the trunk (up to 31° in the Bandai Namco captures: kicks, punches, vigorous
+raises); clavicle motion (the robot's shoulder is fixed in the chest); bone lengths, the hand's
+position and the fingers (only orientations are kept); the arm's exact direction while it is
+within 20° of the shoulder axis (4 % of the dataset's frames; error at most that distance).
+BVH conventions: rotation channels compose in the listed order (intrinsic: "Zrotation Xrotation
+Yrotation" is Rz·Rx·Ry), in degrees; a position channel replaces that component of the OFFSET
+(the Bandai Namco files give every joint position channels: the Hips' carry the translation,
+the others repeat their OFFSET).
+"""
 
 from __future__ import annotations
 
@@ -10,20 +53,21 @@ from typing import Literal
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from styler.arm import Arm, load_arm
 from styler.errors import InputError
 from styler.trajectory import Trajectory
 
-_AXES = {"X": 0, "Y": 1, "Z": 2}
+Side = Literal["right", "left"]
 END_SUFFIX = "/End"
 
 
 @dataclass(frozen=True, eq=False)
 class Bvh:
-    """A parsed BVH file: the skeleton and its motion, channels as written in the file.
+    """A parsed BVH file: skeleton and motion, with the channels as written in the file.
 
-    Joints are listed depth first as in the file; an `End Site` is a joint with no channels named
-    after its parent plus "/End". `parents[j]` is -1 for the root. `offsets` (J, 3) are in the file's
-    units; `motion` is (frames, channels) with each joint's channels in `channels[j]` order.
+    Joints are listed depth first as in the file; an End Site is a joint without channels named
+    after its parent plus "/End". `parents[j]` is -1 for a root. `offsets` (J, 3) are in the
+    file's units; `motion` (frames, channels) holds each joint's channels in `channels[j]` order.
     """
 
     names: tuple[str, ...]
@@ -38,16 +82,13 @@ class Bvh:
     def frames(self) -> int:
         return len(self.motion)
 
-    def index(self, name: str) -> int:
-        return self.names.index(name)
-
     def columns(self, joint: int) -> np.ndarray:
         """Columns of `motion` holding `joint`'s channels."""
         start = sum(len(c) for c in self.channels[:joint])
         return np.arange(start, start + len(self.channels[joint]))
 
 
-
+_AXES = {"X": 0, "Y": 1, "Z": 2}
 _CHANNELS = {f"{a}{kind}" for a in "XYZ" for kind in ("position", "rotation")}
 
 
@@ -92,12 +133,14 @@ class _Tokens:
 
 def read_bvh(path: str | Path) -> Bvh:
     """Parse a BVH file (HIERARCHY and MOTION); malformed files raise InputError naming the file."""
-    path = Path(path)
+    return parse_bvh(_read(path).decode("utf-8", errors="replace"), source=str(path))
+
+
+def _read(path: str | Path) -> bytes:
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        return Path(path).read_bytes()
     except OSError as e:
         raise InputError(f"cannot read: {e.strerror or e}", source=str(path)) from None
-    return parse_bvh(text, source=str(path))
 
 
 def parse_bvh(text: str, source: str = "") -> Bvh:
@@ -113,7 +156,7 @@ def parse_bvh(text: str, source: str = "") -> Bvh:
     offsets: list[tuple[float, float, float]] = []
     channels: list[tuple[str, ...]] = []
 
-    def joint(name: str, parent: int) -> None:
+    def joint(name: str, parent: int, end: bool = False) -> None:
         if name in names:
             raise tokens.error(f"joint {name!r} defined twice")
         me = len(names)
@@ -122,7 +165,7 @@ def parse_bvh(text: str, source: str = "") -> Bvh:
         tokens.expect("{")
         tokens.expect("OFFSET")
         offsets.append(tuple(tokens.number(f"OFFSET {a} of {name}") for a in "xyz"))
-        if name.endswith(END_SUFFIX):
+        if end:
             channels.append(())
             tokens.expect("}")
             return
@@ -142,7 +185,9 @@ def parse_bvh(text: str, source: str = "") -> Bvh:
             elif word == "End":
                 tokens.pos += 1
                 tokens.expect("Site")
-                joint(name + END_SUFFIX, me)
+                joint(name + END_SUFFIX, me, end=True)
+            elif word is None:
+                raise tokens.error(f"unexpected end of the hierarchy, '}}' missing for {name}")
             else:
                 raise tokens.error(f"expected JOINT, End Site or '}}' in {name}, found {word!r}")
         tokens.pos += 1
@@ -154,12 +199,15 @@ def parse_bvh(text: str, source: str = "") -> Bvh:
         raise tokens.error("no ROOT joint")
     if tokens.peek() is not None:
         raise tokens.error(f"unexpected {tokens.peek()!r} after the hierarchy")
-    frames, frame_time, motion = _motion(lines[split + 1 :], split + 2, sum(map(len, channels)),
-                                         source)
+    width = sum(map(len, channels))
+    frame_time, motion = _motion(lines[split + 1 :], split + 2, width, source)
+    offset_array = np.array(offsets, dtype=float).reshape(-1, 3)
+    for a in (offset_array, motion):
+        a.setflags(write=False)
     return Bvh(
         names=tuple(names),
         parents=tuple(parents),
-        offsets=np.array(offsets, dtype=float).reshape(-1, 3),
+        offsets=offset_array,
         channels=tuple(channels),
         frame_time=frame_time,
         motion=motion,
@@ -168,8 +216,8 @@ def parse_bvh(text: str, source: str = "") -> Bvh:
 
 
 def _motion(lines: list[str], first_line: int, width: int,
-            source: str) -> tuple[int, float, np.ndarray]:
-    """The MOTION section: frame count, frame time and the (frames, width) channel values."""
+            source: str) -> tuple[float, np.ndarray]:
+    """The MOTION section: the frame time and the (frames, width) channel values."""
     header = [line.split() for line in lines[:2]]
     if len(header) < 2 or header[0][:1] != ["Frames:"] or len(header[0]) != 2:
         raise InputError(f"line {first_line}: expected 'Frames: <count>'", source=source,
@@ -203,7 +251,7 @@ def _motion(lines: list[str], first_line: int, width: int,
     if not np.all(np.isfinite(values)):
         bad = int(np.argmax(~np.isfinite(values))) // max(width, 1)
         raise InputError(f"frame {bad}: non-finite value", source=source, field="MOTION")
-    return frames, frame_time, values.reshape(frames, width)
+    return frame_time, values.reshape(frames, width)
 
 
 def _numbers(row: str) -> bool:
@@ -214,7 +262,7 @@ def _numbers(row: str) -> bool:
     return True
 
 
-def local_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
+def _local_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
     """Each joint's rotation (n, J, 3, 3) and translation (n, J, 3) relative to its parent.
 
     Rotation channels compose in the order listed (intrinsic: "Zrotation Xrotation Yrotation" is
@@ -239,7 +287,7 @@ def local_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
 
 def global_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
     """Forward kinematics: world rotations (n, J, 3, 3) and positions (n, J, 3) of every joint."""
-    local_r, local_t = local_transforms(bvh)
+    local_r, local_t = _local_transforms(bvh)
     rotations = np.empty_like(local_r)
     positions = np.empty_like(local_t)
     for j, p in enumerate(bvh.parents):
@@ -253,10 +301,7 @@ def global_transforms(bvh: Bvh) -> tuple[np.ndarray, np.ndarray]:
     return rotations, positions
 
 
-# ---------------------------------------------------------------------------------------------
-# Retargeting
-
-Side = Literal["right", "left"]
+# --- retargeting ------------------------------------------------------------------------------
 
 ROLE_NAMES: dict[str, tuple[str, ...]] = {
     "neck": ("Neck", "Neck1", "Neck_01"),
@@ -267,19 +312,22 @@ ROLE_NAMES: dict[str, tuple[str, ...]] = {
     "hand": ("Hand_{S}", "{Side}Hand", "{Side}Wrist"),
 }
 """BVH joint names tried for each role ({S} = R/L, {Side} = Right/Left), case-insensitively and
-ignoring a namespace prefix such as "mixamorig:". The pelvis and the chest are not named but found
-in the tree: the chest is the joint where the neck and both upper arms branch (Chest here, Spine2
-or Spine3 elsewhere), the pelvis the joint where the spine and both upper legs branch (Hips)."""
+ignoring a namespace prefix such as "mixamorig:". The hand's child is its End Site (or fingers).
+The pelvis and the chest are found in the tree rather than by name: the chest is the joint where
+the neck and both upper arms branch (Chest here; Spine2 or Spine3 in other rigs, so spine
+numbering does not matter), the pelvis the joint where the spine and both upper legs branch
+(Hips); their children toward the neck, the arms (clavicles: Shoulder_L/R, LeftShoulder, ...),
+the spine and the legs give the body frames."""
 
 _SIDES = {"right": ("R", "Right"), "left": ("L", "Left")}
 _MIRROR = np.array([1.0, -1.0, 1.0])
 _BEND_BLEND = np.sin(np.radians([5.0, 15.0]))  # elbow bend over which the hinge turns geometric
-_SINGULAR = np.sin(np.radians(25.0))  # arm this close to the shoulder axis: flex interpolated
+_SINGULAR = np.sin(np.radians(20.0))  # arm this close to the shoulder axis: flex interpolated
 
 
 @dataclass(frozen=True)
 class _Rig:
-    """Joint indices the retargeting reads, found once per skeleton."""
+    """The joints retargeting reads, found once per skeleton."""
 
     pelvis: int
     spine: int  # the pelvis' child toward the chest
@@ -290,17 +338,12 @@ class _Rig:
     upper_arm: int
     forearm: int
     hand: int
-    names: dict[str, str]
+    names: dict[str, str]  # role → BVH joint name, for provenance
 
 
-def _find(bvh: Bvh, role: str, side: Side | None) -> int | None:
-    keys = {name.rsplit(":", 1)[-1].lower(): j for j, name in enumerate(bvh.names)}
+def _candidates(role: str, side: Side | None) -> list[str]:
     letter, word = _SIDES[side] if side else ("", "")
-    for pattern in ROLE_NAMES[role]:
-        j = keys.get(pattern.format(S=letter, Side=word).lower())
-        if j is not None:
-            return j
-    return None
+    return [p.format(S=letter, Side=word) for p in ROLE_NAMES[role]]
 
 
 def _chain(bvh: Bvh, j: int) -> list[int]:
@@ -312,9 +355,9 @@ def _chain(bvh: Bvh, j: int) -> list[int]:
 
 
 def _branch(bvh: Bvh, joints: list[int]) -> int:
-    """The deepest joint that is an ancestor of (or equal to) all `joints`."""
-    chains = [_chain(bvh, j) for j in joints]
-    common = [a for a, *rest in zip(*chains, strict=False) if all(a == r for r in rest)]
+    """The deepest joint that is an ancestor of (or is) every one of `joints`, -1 if none."""
+    common = [a for a, *rest in zip(*(_chain(bvh, j) for j in joints), strict=False)
+              if all(a == b for b in rest)]
     return common[-1] if common else -1
 
 
@@ -324,8 +367,8 @@ def _child_toward(bvh: Bvh, ancestor: int, j: int) -> int:
 
 
 def _rig(bvh: Bvh, side: Side) -> _Rig:
-    """Find the roles in the skeleton, or say which joints are missing."""
-    wanted = {
+    """Find the roles in the skeleton, or raise InputError saying which joints are missing."""
+    wanted: dict[str, tuple[str, Side | None]] = {
         "neck": ("neck", None),
         "left upper leg": ("upper_leg", "left"),
         "right upper leg": ("upper_leg", "right"),
@@ -334,39 +377,42 @@ def _rig(bvh: Bvh, side: Side) -> _Rig:
         f"{side} forearm": ("forearm", side),
         f"{side} hand": ("hand", side),
     }
-    found = {label: _find(bvh, role, s) for label, (role, s) in wanted.items()}
-    missing = [label for label, j in found.items() if j is None]
+    keys = {name.rsplit(":", 1)[-1].lower(): j for j, name in enumerate(bvh.names)}
+    found: dict[str, int] = {}
+    missing = []
+    for label, (role, s) in wanted.items():
+        names = _candidates(role, s)
+        hits = [keys[n.lower()] for n in names if n.lower() in keys]
+        if hits:
+            found[label] = hits[0]
+        else:
+            missing.append(f"{label} ({', '.join(names)})")
     if missing:
-        tried = "; ".join(
-            f"{label} ({'/'.join(p.format(S=_SIDES[s][0] if s else '', Side=_SIDES[s][1] if s else '') for p in ROLE_NAMES[wanted[label][0]])})"
-            for label in missing
-            for s in [wanted[label][1]]
-        )
-        raise InputError(f"skeleton lacks joints for: {tried}", source=bvh.source,
-                         field="HIERARCHY")
-    j = {label: int(v) for label, v in found.items()}
-    upper, fore, hand = j[f"{side} upper arm"], j[f"{side} forearm"], j[f"{side} hand"]
+        raise InputError(f"the skeleton has no joint for: {'; '.join(missing)}",
+                         source=bvh.source, field="HIERARCHY")
 
     def problem(text: str) -> InputError:
         return InputError(text, source=bvh.source, field="HIERARCHY")
 
+    upper, fore, hand = (found[f"{side} {part}"] for part in ("upper arm", "forearm", "hand"))
     if upper not in _chain(bvh, fore)[:-1] or fore not in _chain(bvh, hand)[:-1]:
-        raise problem(f"{side} arm joints are not a chain upper arm → forearm → hand")
-    arms = (j["left upper arm"], j["right upper arm"])
-    legs = (j["left upper leg"], j["right upper leg"])
-    chest = _branch(bvh, [j["neck"], *arms])
-    pelvis = _branch(bvh, [chest, *legs])
-    if chest < 0 or pelvis < 0 or pelvis == chest or chest in (j["neck"], *arms):
-        raise problem("cannot find the chest (where neck and arms branch) below the pelvis "
-                      "(where spine and legs branch)")
+        raise problem(f"the {side} arm is not a chain upper arm → forearm → hand")
+    arms = (found["left upper arm"], found["right upper arm"])
+    legs = (found["left upper leg"], found["right upper leg"])
+    chest = _branch(bvh, [found["neck"], *arms])
+    pelvis = _branch(bvh, [chest, *legs]) if chest >= 0 else -1
+    if chest < 0 or pelvis < 0 or pelvis == chest or chest in (found["neck"], *arms):
+        raise problem("no chest (where neck and arms branch) below a pelvis (where the spine "
+                      "and the legs branch)")
     clavicles = tuple(_child_toward(bvh, chest, a) for a in arms)
     hips = tuple(_child_toward(bvh, pelvis, leg) for leg in legs)
-    neck = _child_toward(bvh, chest, j["neck"])
+    neck = _child_toward(bvh, chest, found["neck"])
     spine = _child_toward(bvh, pelvis, chest)
     if len({neck, *clavicles}) < 3 or len({spine, *hips}) < 3:
-        raise problem("neck, arms and legs must branch off the chest and pelvis separately")
+        raise problem("the neck and the arms must branch off the chest separately, and the "
+                      "spine and the legs off the pelvis")
     names = {"pelvis": bvh.names[pelvis], "chest": bvh.names[chest],
-             **{label: bvh.names[v] for label, v in j.items()}}
+             **{label: bvh.names[j] for label, j in found.items()}}
     return _Rig(pelvis, spine, hips, chest, neck, clavicles, upper, fore, hand, names)
 
 
@@ -375,7 +421,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _in(frame: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """World vectors (n, 3) in the coordinates of frames (n, 3, 3) (columns = axes)."""
+    """World vectors (n, 3) in the coordinates of frames (n, 3, 3) whose columns are the axes."""
     return np.einsum("nba,nb->na", frame, v)
 
 
@@ -383,176 +429,216 @@ def _apply(rot: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("...ab,...b->...a", rot, v)
 
 
+def _transpose(rot: np.ndarray) -> np.ndarray:
+    return np.swapaxes(rot, -1, -2)
+
+
 def _body_frame(up: np.ndarray, left: np.ndarray) -> np.ndarray:
-    """Frames (n, 3, 3), columns forward, left, up: up kept, left made orthogonal to it."""
+    """Frames (n, 3, 3) with columns forward, left, up: up kept, left made orthogonal to it."""
     z = _unit(up)
     y = _unit(left - np.sum(left * z, axis=-1, keepdims=True) * z)
     return np.stack([np.cross(y, z), y, z], axis=-1)
 
 
 def _rot(axis: int, angle: np.ndarray) -> np.ndarray:
+    """Rotations (n, 3, 3) by `angle` about coordinate axis 0, 1 or 2."""
     return Rotation.from_rotvec(np.multiply.outer(angle, np.eye(3)[axis])).as_matrix()
 
 
 def _sternum(relative: np.ndarray) -> np.ndarray:
     """sternum_flex, sternum_twist (n, 2) from the chest frame in the pelvis frame.
 
-    The robot's chest is Ry(flex)·Rz(twist): flex is the lean of the chest's up axis in the
-    sagittal plane (its closest reachable direction), twist then turns the forward axis as close
-    as it gets to the chest's. Lateral bend is dropped.
+    The robot's chest is Ry(flex)·Rz(twist), which cannot bend sideways: flex tilts its up axis
+    to the captured one's sagittal projection (the closest it can reach), then twist turns its
+    forward axis closest to the captured one.
     """
     up, forward = relative[..., 2], relative[..., 0]
     flex = np.arctan2(up[:, 0], up[:, 2])
-    g = _apply(np.swapaxes(_rot(1, flex), -1, -2), forward)
+    g = _apply(_transpose(_rot(1, flex)), forward)
     return np.column_stack([flex, np.arctan2(g[:, 1], g[:, 0])])
 
 
-def _flex_plane(upper: np.ndarray) -> np.ndarray:
-    """shoulder_flex (n,) for upper-arm directions (n, 3) in the chest frame, continuous in time.
+def _shoulder(upper: np.ndarray, medial: np.ndarray, lower: np.ndarray,
+              high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """shoulder_flex, shoulder_abd, shoulder_rot (n, 3) and the robot upper-arm frames they give.
 
-    Flex picks the plane through the shoulder axis (chest y) that holds the arm: atan2(x, -z) of
-    the arm's direction, defined up to π (the same plane, abduction then runs past π/2), and
-    singular on the axis (arm straight out to the side), where flex and rot turn about the same
-    line. Close to the axis the exact plane swings wildly with tiny offsets (passing 5° behind it
-    turns the plane by ~π), so frames nearer than `_SINGULAR` take the plane interpolated between
-    the last and next frame outside, by the smaller turn: the arm then passes the side with
-    abduction through π/2, and the direction error there is below the distance from the axis.
+    `upper` (the arm's direction) and `medial` (the elbow's hinge, robot upper-arm +y) are unit,
+    orthogonal, in the chest frame of a right arm; `lower`, `high` are the joints' ranges. Flex
+    picks the plane through the shoulder axis (chest y) that holds the arm, atan2(x, −z) of its
+    direction, known up to π: (flex + π, π − abd, rot + π) is the same pose. On the axis (arm
+    straight out sideways) flex and rot turn about one line, and near it the exact plane swings
+    with tiny offsets (passing 5° behind the axis turns it by almost π, with flex and rot racing
+    in opposite senses). So the plane is followed exactly, by the smaller turn between frames,
+    wherever the arm is at least `_SINGULAR` from the axis, and interpolated in between, where
+    the direction error stays below that distance. Which of the two equivalent poses each stretch
+    takes, hence which way the plane turns across each gap, is chosen for the whole motion by
+    dynamic programming: least squared excursion outside the joint ranges plus the squared turn
+    per frame across the gaps. So a lateral raise overhead stays a lateral raise (abduction past
+    π/2) and the arm ends in the pose it would start from, not one turned by π.
     """
     x, z = upper[:, 0], -upper[:, 2]
     r = np.hypot(x, z)
-    n = len(r)
-    outside = np.flatnonzero(r >= _SINGULAR)
-    if len(outside) == 0:
-        k = int(np.argmax(r))
-        return np.full(n, np.arctan2(x[k], z[k]) if r[k] > 1e-9 else 0.0)
-    turns = np.unwrap(2 * np.arctan2(x[outside], z[outside])) / 2
-    return np.interp(np.arange(n), outside, turns)
+    kept = np.flatnonzero(r >= _SINGULAR)
+    if len(kept) == 0:
+        kept = np.array([int(np.argmax(r))])
+    plane = np.unwrap(2 * np.arctan2(x[kept], z[kept])) / 2
+    if r[kept[0]] < 1e-9:
+        plane[:] = 0.0  # the arm never leaves the axis: abduct in the frontal plane
+    starts = np.r_[0, np.flatnonzero(np.diff(kept) > 1) + 1]
+    ends = np.r_[starts[1:], len(kept)] - 1
+    excess = []
+    for half in (0, 1):
+        angles, _ = _shoulder_pose(upper[kept], medial[kept], plane + np.pi * half)
+        excess.append(np.add.reduceat(_outside(angles, lower, high).sum(axis=1), starts))
+    shifts = _half_turns(excess, plane[starts[1:]] - plane[ends[:-1]],
+                         kept[starts[1:]] - kept[ends[:-1]])
+    plane = plane + np.pi * np.repeat(shifts, ends - starts + 1)
+    return _shoulder_pose(upper, medial, np.interp(np.arange(len(upper)), kept, plane))
 
 
-def _shoulder(upper: np.ndarray, medial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """shoulder_flex, shoulder_abd, shoulder_rot (n, 3) and the robot upper-arm frame they give.
-
-    `upper` is the arm's direction and `medial` the elbow's hinge direction (robot upper-arm +y),
-    both unit, orthogonal, in the chest frame of a right arm; the chain is Ry(-flex)·Rx(-abd)·Rz(rot).
-    """
-    z = -upper
-    target = np.stack([np.cross(medial, z), medial, z], axis=-1)
-    plane = _flex_plane(upper)
-    best = None
-    for flex in (plane, plane + np.pi):
-        across = np.column_stack([np.sin(flex), np.zeros_like(flex), -np.cos(flex)])
-        abd = np.unwrap(np.arctan2(-upper[:, 1], np.sum(upper * across, axis=1)))
-        cost = np.mean(np.abs(_wrap(flex)) + np.abs(_wrap(abd)))
-        if best is None or cost < best[0]:
-            best = (cost, flex, abd)
-    _, flex, abd = best
+def _shoulder_pose(upper: np.ndarray, medial: np.ndarray,
+                   flex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Angles (n, 3) and upper-arm frames with the given flex: abd and rot fitted to the arm."""
+    across = np.column_stack([np.sin(flex), np.zeros_like(flex), -np.cos(flex)])
+    abd = np.unwrap(np.arctan2(-upper[:, 1], np.sum(upper * across, axis=1)))
     base = _rot(1, -flex) @ _rot(0, -abd)
-    q = np.swapaxes(base, -1, -2) @ target
+    z = -upper
+    q = _transpose(base) @ np.stack([np.cross(medial, z), medial, z], axis=-1)
     rot = np.unwrap(np.arctan2(q[:, 1, 0] - q[:, 0, 1], q[:, 0, 0] + q[:, 1, 1]))
     return np.column_stack([flex, abd, rot]), base @ _rot(2, rot)
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Angles in (-π, π]."""
-    return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+def _half_turns(excess: list[np.ndarray], turns: np.ndarray, gaps: np.ndarray) -> np.ndarray:
+    """Half turns k (one per stretch) added to each stretch's plane, by dynamic programming.
+
+    `excess[k % 2][s]` is stretch s's cost; the gap before stretch s + 1 turns the plane by
+    turns[s] + (k_{s+1} − k_s)·π over gaps[s] frames, costing turn² / gaps[s].
+    """
+    ks = np.arange(-2, 3)
+    cost = np.array([excess[k % 2][0] for k in ks]) + 1e-9 * ks**2
+    back = []
+    for s in range(len(turns)):
+        total = cost[:, None] + (turns[s] + (ks[None, :] - ks[:, None]) * np.pi) ** 2 / gaps[s]
+        back.append(np.argmin(total, axis=0))
+        cost = total.min(axis=0) + np.array([excess[k % 2][s + 1] for k in ks])
+    path = [int(np.argmin(cost))]
+    for b in reversed(back):
+        path.append(int(b[path[-1]]))
+    return ks[np.array(path[::-1])]
 
 
-def _elbow_hinge_local(bvh: Bvh, rig: _Rig, rot: np.ndarray, pos: np.ndarray,
-                       chest: np.ndarray, sign: float) -> np.ndarray:
-    """The elbow's medial hinge direction in the upper arm's local axes, from the capture.
+def _outside(q: np.ndarray, lower: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Squared distance of angles (n, j) from the ranges [lower, high], up to whole turns."""
+    lifted = lower + np.mod(q - lower, 2 * np.pi)
+    gap = np.minimum(lifted - high, lower + 2 * np.pi - lifted)
+    return np.where(lifted <= high, 0.0, gap) ** 2
 
-    Skeletons bend the elbow about a fixed local axis of the upper arm (this dataset: local Y,
-    to within 0.7°); averaging forearm × upper arm over the file finds it. An arm that never
-    bends falls back to the chest's medial direction on average.
+
+def _medial_axis(rig: _Rig, rot: np.ndarray, pos: np.ndarray, chest: np.ndarray,
+                 sign: float) -> np.ndarray:
+    """The elbow's hinge, pointing medially, in the upper arm's local axes.
+
+    Capture skeletons bend the elbow about an axis fixed in the upper arm (this dataset: local Y,
+    to within 0.7°); averaging forearm × upper arm over the motion finds it. An arm that hardly
+    bends falls back to the chest's medial direction, on average.
     """
     upper = pos[:, rig.forearm] - pos[:, rig.upper_arm]
     fore = pos[:, rig.hand] - pos[:, rig.forearm]
     local = rot[:, rig.upper_arm]
-    hinge = np.cross(_unit(fore), _unit(upper))
-    total = _in(local, hinge).sum(axis=0) * sign
-    if np.linalg.norm(total) < 0.02 * len(hinge):
-        total = _in(local, chest[..., 1] * sign).sum(axis=0)
+    total = sign * _in(local, np.cross(_unit(fore), _unit(upper))).sum(axis=0)
+    if np.linalg.norm(total) < 0.05 * len(upper):
+        total = sign * _in(local, chest[..., 1]).sum(axis=0)
     bone = _unit(_in(local, upper).sum(axis=0))
     return _unit(total - (total @ bone) * bone)
 
 
 def _finger_axis(bvh: Bvh, hand: int) -> np.ndarray:
     """The hand's bone direction in its local axes: toward its children (End Site, fingers), or,
-    when those sit at the wrist (this dataset), along the axis its own bone has in the forearm."""
+    when they sit at the wrist (this dataset), the axis its own bone has in the forearm."""
     children = [j for j, p in enumerate(bvh.parents) if p == hand]
     ahead = bvh.offsets[children].sum(axis=0) if children else np.zeros(3)
     own = bvh.offsets[hand]
     if np.linalg.norm(ahead) > 1e-6 * np.linalg.norm(own):
         return _unit(ahead)
     if not np.linalg.norm(own) > 0:
-        raise InputError(f"{bvh.names[hand]}: zero-length hand, no direction", source=bvh.source,
-                         field="HIERARCHY")
+        raise InputError(f"{bvh.names[hand]} has no length and no children: no hand direction",
+                         source=bvh.source, field="HIERARCHY")
     return _unit(own)
 
 
-def retarget(bvh: Bvh, side: Side = "right") -> np.ndarray:
-    """Joint angles (frames, 9) in JOINTS order reproducing the capture's `side` arm and chest.
+def _elbow_hinge(upper: np.ndarray, fore: np.ndarray, skeleton: np.ndarray) -> np.ndarray:
+    """The robot upper arm's +y axis (n, 3): forearm × upper arm once the elbow is bent, the
+    skeleton's own hinge axis (`skeleton`) while it is nearly straight, blended in between."""
+    hinge = np.cross(fore, upper)
+    bend = np.linalg.norm(hinge, axis=1, keepdims=True)
+    geometric = hinge / np.maximum(bend, 1e-12)
+    geometric *= np.sign(np.sum(geometric * skeleton, axis=1, keepdims=True) + 1e-12)
+    w = np.clip((bend - _BEND_BLEND[0]) / (_BEND_BLEND[1] - _BEND_BLEND[0]), 0.0, 1.0)
+    w = w * w * (3 - 2 * w)
+    medial = w * geometric + (1 - w) * skeleton
+    return _unit(medial - np.sum(medial * upper, axis=1, keepdims=True) * upper)
 
-    See the module docstring for the mapping; the left arm is mirrored onto the right-arm model.
+
+def retarget(bvh: Bvh, side: Side = "right", arm: Arm | None = None) -> np.ndarray:
+    """Joint angles (frames, 9), JOINTS order, reproducing the capture's chest and `side` arm.
+
+    The mapping is in the module docstring; a left arm is mirrored onto the right-arm model.
+    `arm` (default: the built-in model) supplies the ranges that pick among equivalent poses.
     """
     if side not in _SIDES:
-        raise InputError(f"side must be right or left, got {side!r}", field="side")
+        raise InputError(f"side must be right or left, got {side!r}", source=bvh.source,
+                         field="side")
     rig = _rig(bvh, side)
+    arm = arm or load_arm()
     rot, pos = global_transforms(bvh)
     pelvis = _body_frame(pos[:, rig.spine] - pos[:, rig.pelvis],
                          pos[:, rig.hips[0]] - pos[:, rig.hips[1]])
     chest = _body_frame(pos[:, rig.neck] - pos[:, rig.chest],
                         pos[:, rig.clavicles[0]] - pos[:, rig.clavicles[1]])
-    sternum = _sternum(np.swapaxes(pelvis, -1, -2) @ chest)
+    sternum = _sternum(_transpose(pelvis) @ chest)
+    if side == "left":
+        sternum[:, 1] *= -1  # mirrored: a twist to the left drives the right-arm model's right
 
-    sign = 1.0 if side == "right" else -1.0
     mirror = np.ones(3) if side == "right" else _MIRROR
-    medial_local = _elbow_hinge_local(bvh, rig, rot, pos, chest, sign)
+    medial = _medial_axis(rig, rot, pos, chest, 1.0 if side == "right" else -1.0)
 
     def in_chest(v: np.ndarray) -> np.ndarray:
         return _in(chest, v) * mirror
 
     upper = _unit(in_chest(pos[:, rig.forearm] - pos[:, rig.upper_arm]))
     fore = _unit(in_chest(pos[:, rig.hand] - pos[:, rig.forearm]))
-    skeleton = in_chest(_apply(rot[:, rig.upper_arm], medial_local))
+    hinge = _elbow_hinge(upper, fore, in_chest(_apply(rot[:, rig.upper_arm], medial)))
+    elbow = np.arctan2(np.linalg.norm(np.cross(upper, fore), axis=1),
+                       np.sum(upper * fore, axis=1))
+    shoulder, upper_frame = _shoulder(upper, hinge, arm.lower[2:5], arm.upper[2:5])
+
     fingers = in_chest(_apply(rot[:, rig.hand], _finger_axis(bvh, rig.hand)))
-    palm = in_chest(_apply(rot[:, rig.hand], medial_local))
-
-    hinge = np.cross(fore, upper)
-    bend = np.linalg.norm(hinge, axis=1)
-    elbow = np.arctan2(bend, np.sum(upper * fore, axis=1))
-    geometric = hinge / np.maximum(bend, 1e-12)[:, None]
-    geometric *= np.where(np.sum(geometric * skeleton, axis=1) < 0, -1.0, 1.0)[:, None]
-    w = np.clip((bend - _BEND_BLEND[0]) / (_BEND_BLEND[1] - _BEND_BLEND[0]), 0.0, 1.0)
-    w = (w * w * (3 - 2 * w))[:, None]
-    medial = w * geometric + (1 - w) * skeleton
-    medial = _unit(medial - np.sum(medial * upper, axis=1, keepdims=True) * upper)
-
-    shoulder, upper_frame = _shoulder(upper, medial)
-    forearm_frame = upper_frame @ _rot(1, -elbow)
-    hand_frame = _body_frame(-fingers, palm)
-    wrist = Rotation.from_matrix(np.swapaxes(forearm_frame, -1, -2) @ hand_frame).as_euler("ZXY")
-    wrist[:, 2] *= -1
-    return _continuous(np.column_stack([sternum, shoulder, elbow, wrist]))
+    palm = in_chest(_apply(rot[:, rig.hand], medial))
+    wrist_frame = _transpose(upper_frame @ _rot(1, -elbow)) @ _body_frame(-fingers, palm)
+    wrist = Rotation.from_matrix(wrist_frame).as_euler("ZXY") * [1.0, 1.0, -1.0]
+    return _continuous(np.column_stack([sternum, shoulder, elbow, wrist]), arm)
 
 
-def _continuous(q: np.ndarray) -> np.ndarray:
-    """Unwrapped over time, each joint shifted by whole turns so its median lies in (-π, π]."""
+def _continuous(q: np.ndarray, arm: Arm) -> np.ndarray:
+    """Unwrapped over time, each joint shifted by the whole turns that keep it most in its
+    range (then nearest zero)."""
     q = np.unwrap(q, axis=0)
-    return q - 2 * np.pi * np.round(np.median(q, axis=0) / (2 * np.pi))
+    turns = 2 * np.pi * np.arange(-2, 3)
+    lifted = q[None] + turns[:, None, None]
+    excess = np.sum(np.maximum(arm.lower - lifted, 0) ** 2 + np.maximum(lifted - arm.upper, 0) ** 2,
+                    axis=1)
+    spread = np.abs(np.median(lifted, axis=1))
+    return q + turns[np.lexsort((spread, np.round(excess, 6)), axis=0)[0]]
 
 
-def import_bvh(path: str | Path, side: Side = "right") -> Trajectory:
-    """A BVH capture's `side` arm as a Trajectory of the arm (times from 0 at the file's rate)."""
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise InputError(f"cannot read: {e.strerror or e}", source=str(path)) from None
+def import_bvh(path: str | Path, side: Side = "right", arm: Arm | None = None) -> Trajectory:
+    """A BVH capture's chest and `side` arm as a Trajectory of the arm, from time 0 at the
+    file's frame rate, with its provenance (file name, side, rate, sha256) in the metadata."""
+    data = _read(path)
     bvh = parse_bvh(data.decode("utf-8", errors="replace"), source=str(path))
-    positions = retarget(bvh, side)
+    positions = retarget(bvh, side, arm)
     metadata = {
-        "source": path.name,
+        "source": Path(path).name,
         "format": "bvh",
         "side": side,
         "frame_rate": 1.0 / bvh.frame_time,

@@ -5,8 +5,10 @@ wrist's speed (mode "speed"), or at an extremum of one joint's angle, which sepa
 from extension (mode "extremum"). User-given boundary times override both.
 
 Robustness: the wrist path (or the angle) is low-passed with a Gaussian of `smoothing` seconds
-(the paper's kernel is 5 frames at 120 Hz, about 0.04 s); a minimum counts only if the signal
-rises by `prominence` (a fraction of its peak) on both sides, and periods shorter than
+(the paper's kernel is 5 frames at 120 Hz, about 0.04 s); a speed minimum counts only if it dips
+by `depth` of the lower of its two flanking peaks (a slow wave between fast reaches still
+segments) and by more than the noise floor `floor` (m/s); a joint extremum counts if the angle
+turns back by `depth` of its range (and `floor` rad). Periods shorter than
 `min_period` characteristic times are merged into a neighbour. The characteristic time is the
 motion's own time scale, τc = rms(wrist speed)/rms(wrist acceleration) (1/(2πf) for a sinusoid
 of frequency f): it grows by k when the motion is played k times slower. So nothing is counted in
@@ -38,7 +40,8 @@ class Segmentation:
     mode: Mode = "speed"
     smoothing: float = 0.04  # s, Gaussian sigma of the low-pass
     min_period: float = 0.5  # shortest basic period kept, in characteristic times τc
-    prominence: float = 0.1  # fraction of the signal's peak a minimum must dip below its sides
+    depth: float = 0.3  # how deep a speed minimum dips below its lower flanking peak (fraction)
+    floor: float = 0.02  # m/s (speed) or rad (extremum): smaller dips are noise
     joint: str = "elbow_flex"  # the joint whose extrema bound periods in "extremum" mode
 
     def __post_init__(self) -> None:
@@ -46,8 +49,9 @@ class Segmentation:
             raise InputError(f"unknown mode {self.mode!r}; use speed or extremum", field="mode")
         if self.joint not in JOINTS:
             raise InputError(f"unknown joint {self.joint!r}", field="joint")
-        if not (self.smoothing >= 0 and self.min_period >= 0 and 0 <= self.prominence < 1):
-            raise InputError("smoothing and min_period must be >= 0, prominence in [0, 1)",
+        if not (self.smoothing >= 0 and self.min_period >= 0 and 0 <= self.depth < 1
+                and self.floor >= 0):
+            raise InputError("smoothing, min_period and floor must be >= 0, depth in [0, 1)",
                              field="segmentation")
 
 
@@ -93,12 +97,12 @@ def segment(
         return np.unique(np.concatenate(([0], inner, [n - 1])))
     speed = wrist_speed(traj, arm, settings.smoothing, path)
     if settings.mode == "speed":
-        minima = _minima(speed, settings.prominence)
+        minima = _dips(speed, settings.depth, settings.floor)
     else:
         angle = smooth(traj.positions[:, JOINTS.index(settings.joint)], traj.times,
                        settings.smoothing)
-        minima = np.union1d(_minima(angle - angle.min(), settings.prominence),
-                            _minima(angle.max() - angle, settings.prominence))
+        turn = max(settings.depth * float(np.ptp(angle)), settings.floor)
+        minima = np.union1d(_turns(angle, turn), _turns(-angle, turn))
     min_period = settings.min_period * characteristic_time(speed, traj.times)
     return _merge_short(np.concatenate(([0], minima, [n - 1])).astype(int), traj.times,
                         min_period)
@@ -112,18 +116,21 @@ def characteristic_time(speed: np.ndarray, times: np.ndarray) -> float:
     return rms_v / rms_a if rms_a > 0 else float(times[-1] - times[0])
 
 
-STILL = 1e-3
-"""Below this (m/s of wrist speed, or rad of joint travel) a signal counts as still."""
+def _dips(speed: np.ndarray, depth: float, floor: float) -> np.ndarray:
+    """Interior speed minima that dip by `depth` of the lower flanking peak and by `floor`."""
+    idx, props = find_peaks(-speed, prominence=floor)
+    p = props["prominences"]
+    flank = speed[idx] + p  # the lower of the two flanking peaks
+    keep = (p >= depth * flank) & (idx > 0) & (idx < len(speed) - 1)
+    return idx[keep]
 
 
-def _minima(signal: np.ndarray, prominence: float) -> np.ndarray:
-    """Interior local minima that dip by at least `prominence`·max (and STILL) below both
-    neighbours."""
-    peak = float(np.max(signal)) if len(signal) else 0.0
-    if peak <= STILL:
+def _turns(angle: np.ndarray, turn: float) -> np.ndarray:
+    """Interior minima of an angle it climbs back out of by at least `turn` on both sides."""
+    if turn <= 0 or float(np.ptp(angle)) < turn:
         return np.empty(0, dtype=int)
-    idx, _ = find_peaks(-signal, prominence=max(prominence * peak, STILL))
-    return idx[(idx > 0) & (idx < len(signal) - 1)]
+    idx, _ = find_peaks(-angle, prominence=turn)
+    return idx[(idx > 0) & (idx < len(angle) - 1)]
 
 
 def _merge_short(bounds: np.ndarray, times: np.ndarray, min_period: float) -> np.ndarray:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import tempfile
 from collections.abc import Sequence
@@ -52,7 +53,7 @@ def plot_angles(
     for r, joint in enumerate(joints):
         ax = axes[r * (2 if torque is not None else 1), 0]
         j = JOINTS.index(joint)
-        for k, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        for k, (a, b) in enumerate(itertools.pairwise(edges)):
             if k % 2 == 0:
                 ax.axvspan(a, b, color="0.92", lw=0)
         curves = [(neutral, "neutral input", "0.45", "--"), (styled, "styled", "C3", "-"),

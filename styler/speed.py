@@ -19,7 +19,7 @@ as exponents: F = Π_e (ρ_E,e/ρ_N,e)^w_e and duration factor Π_e (T_E,e/T_N,e
 Degenerate cases (finite, never NaN): a template period without path length has no timing
 shape (density ratio 1) and a duration ratio of 1; a new period without path length (a still
 pose) is only rescaled in time by the duration factor. Density ratios are clipped to
-[1/RATIO_CAP, RATIO_CAP].
+[1/RATIO_CAP, RATIO_CAP] and duration ratios to [1/TEMPO_CAP, TEMPO_CAP].
 """
 
 from __future__ import annotations
@@ -36,6 +36,9 @@ BINS = 100
 
 RATIO_CAP = 20.0
 """Largest density ratio (and inverse) applied to one stretch of path."""
+
+TEMPO_CAP = 4.0
+"""Largest duration ratio T_E/T_N (and inverse) taken from a template pair."""
 
 MIN_PATH = 1e-4
 """Arc length (m) below which a period counts as still."""
@@ -116,7 +119,8 @@ class SpeedTerm:
 def duration_factor(terms: Sequence[SpeedTerm]) -> float:
     """Π (T_E/T_N)^w over the blend: how much longer each basic period becomes."""
     log_sum = sum(
-        t.weight * np.log(t.emotional.duration / t.neutral.duration)
+        t.weight * np.log(np.clip(t.emotional.duration / t.neutral.duration,
+                                  1 / TEMPO_CAP, TEMPO_CAP))
         for t in terms
         if t.neutral.moving and t.emotional.moving
     )

@@ -20,6 +20,7 @@ from typing import Literal
 import numpy as np
 
 from styler import amplitude, speed
+from styler.alignment import align, map_time
 from styler.arm import CATEGORIES, Arm, load_arm
 from styler.errors import InputError
 from styler.periods import Segmentation, longest, segment, wrist_path
@@ -33,19 +34,31 @@ PARTS = ("speed", "amplitude")
 """The parts of a transform that `style` can apply."""
 
 AmplitudeSource = Literal["mean", "longest"]
+TemplatePeriod = Literal["matched", "longest"]
 
 
 @dataclass(frozen=True)
 class LearnSettings:
-    """How a transform was learned: segmentation, and which periods give the amplitude ratio."""
+    """How a transform was learned: segmentation, which periods give the speed templates and
+    the amplitude ratio.
+
+    `template_period`: "longest" takes each take's own longest basic period; "matched" takes the
+    neutral take's longest period and, in the emotional take, the same phase of the action
+    (found by dynamic time warping of the two takes and snapped to its period boundaries). The
+    paper's takes had one-to-one periods, where both readings agree.
+    """
 
     segmentation: Segmentation = Segmentation()
     amplitude_source: AmplitudeSource = "mean"  # mean of d over all periods, or the longest one
+    template_period: TemplatePeriod = "matched"
 
     def __post_init__(self) -> None:
         if self.amplitude_source not in ("mean", "longest"):
             raise InputError(f"unknown amplitude source {self.amplitude_source!r}; use mean or "
                              "longest", field="amplitude_source")
+        if self.template_period not in ("matched", "longest"):
+            raise InputError(f"unknown template period {self.template_period!r}; use matched "
+                             "or longest", field="template_period")
 
 
 @dataclass(frozen=True)
@@ -172,14 +185,19 @@ def learn(
     arm = arm or load_arm()
     seg = settings.segmentation
     templates, amps = [], []
+    spans = []
     for take in (neutral, emotional):
         path = wrist_path(take, arm, seg.smoothing)
         bounds = segment(take, arm, seg, path=path)
-        a, b = longest(bounds, take.times)
+        if spans and settings.template_period == "matched":
+            a, b = matched_period(neutral, take, bounds, *spans[0])
+        else:
+            a, b = longest(bounds, take.times)
+        spans.append((a, b))
         templates.append(speed.template(take.times[a : b + 1], path[a : b + 1], take.rate))
         d = amplitude.deviations(take.times, take.positions, bounds)
         if settings.amplitude_source == "longest":
-            row = d[int(np.searchsorted(bounds, a))]
+            row = d[min(int(np.searchsorted(bounds, a, side="right")) - 1, len(d) - 1)]
         else:
             row = d.mean(axis=0)
         amps.append({c: float(v) for c, v in zip(CATEGORIES, row, strict=True)})
@@ -193,6 +211,22 @@ def learn(
         provenance=provenance,
         description=description,
     )
+
+
+def matched_period(neutral: Trajectory, emotional: Trajectory, bounds: np.ndarray,
+                   a: int, b: int) -> tuple[int, int]:
+    """The emotional take's frames spanning the same phase as neutral frames a..b: the
+    DTW-corresponding instants, snapped to the emotional take's nearest period boundaries."""
+    alignment, t_n, t_e = align(neutral, emotional)
+    start = map_time(alignment, t_n, t_e, float(neutral.times[a]))
+    end = map_time(alignment, t_n, t_e, float(neutral.times[b]))
+    edges = emotional.times[bounds]
+    i, j = int(np.argmin(np.abs(edges - start))), int(np.argmin(np.abs(edges - end)))
+    if j > i:
+        return int(bounds[i]), int(bounds[j])
+    ia, ib = np.searchsorted(emotional.times, [start, end])
+    ib = min(max(ib, ia + 2), len(emotional) - 1)
+    return int(min(ia, ib - 2)), int(ib)
 
 
 def style(

@@ -10,10 +10,10 @@ from styler.amplitude import blend_ratios, chords, deviations, ratios, scale
 from styler.arm import CATEGORIES, CATEGORY_INDEX
 
 N = 60
-positions = arrays(np.float64, (N, 9), elements=st.floats(-2.0, 2.0))
+positions = arrays(np.float64, (N, 9), elements=st.floats(-1.0, 1.0))
 bounds_st = st.lists(st.integers(1, N - 2), max_size=5, unique=True).map(
     lambda b: np.array(sorted({0, N - 1, *b})))
-ratio_st = st.fixed_dictionaries({c: st.floats(0.0, 3.0) for c in CATEGORIES})
+ratio_st = st.fixed_dictionaries({c: st.floats(0.0, 2.0) for c in CATEGORIES})  # no clipping at ±π
 TIMES = np.linspace(0.0, 1.0, N)
 
 
@@ -77,3 +77,15 @@ def test_real_motion_endpoints_kept():
     out = scale(traj.times, traj.positions, bounds, dict.fromkeys(CATEGORIES, 1.7))
     assert np.allclose(out[bounds], traj.positions[bounds])
     assert np.all(np.isfinite(out))
+
+
+def test_ratios_are_capped_and_angles_stay_valid():
+    from styler.amplitude import RATIO_CAP
+
+    r = ratios(dict.fromkeys(CATEGORIES, 0.01), dict.fromkeys(CATEGORIES, 1.0))
+    assert set(r.values()) == {RATIO_CAP}
+    t = np.linspace(0, 1, 11)
+    q = np.zeros((11, 9))
+    q[:, 4] = 2.0 * np.sin(np.pi * t)
+    out = scale(t, q, np.array([0, 10]), dict.fromkeys(CATEGORIES, RATIO_CAP))
+    assert np.abs(out).max() <= np.pi

@@ -320,9 +320,13 @@ def test_rms_torque_of_a_gravity_hold(arm):
     assert check(_hold(upright), arm).feasible
 
 
+TABLE_REACH = {"sternum_flex": 0.5, "shoulder_flex": 0.7, "elbow_flex": 0.1}
+"""Leaning forward with the arm straight down-forward: the hand goes into the table top."""
+
+
 def test_collision_with_the_table(arm):
-    into = keyed_motion([{}, {"elbow_flex": 1.0}, {}], [0, 1.5, 3.0])
-    short = keyed_motion([{}, {"elbow_flex": 0.45}, {}], [0, 1.5, 3.0])
+    into = keyed_motion([{}, TABLE_REACH, {}], [0, 1.5, 3.0])
+    short = keyed_motion([{}, {**TABLE_REACH, "shoulder_flex": 0.3}, {}], [0, 1.5, 3.0])
     bad = check(into, arm, limits=FAST)
     assert bad.kinds == {"collision"}
     assert {v.joint for v in bad.violations} == {"table/hand"}
@@ -339,7 +343,7 @@ def test_collision_with_the_table(arm):
 
 
 def test_collision_tolerance(arm):
-    into = keyed_motion([{}, {"elbow_flex": 1.0}, {}], [0, 1.5, 3.0])
+    into = keyed_motion([{}, TABLE_REACH, {}], [0, 1.5, 3.0])
     depth = max(v.value for v in check(into, arm, limits=FAST).violations)
     tolerant = CheckLimits(simulate=False, collision_tolerance=depth + 1e-3)
     assert check(into, arm, limits=tolerant).feasible
@@ -406,7 +410,7 @@ def test_report_to_dict_is_json_with_si_fields(arm):
 
 
 def test_format_report_shows_each_joint_and_violation(arm):
-    into = keyed_motion([{}, {"elbow_flex": 1.0}, {}], [0, 1.5, 3.0])
+    into = keyed_motion([{}, TABLE_REACH, {}], [0, 1.5, 3.0])
     text = format_report(check(into, arm))
     assert text.startswith("NOT feasible")
     for name in JOINTS:

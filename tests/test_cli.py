@@ -25,7 +25,10 @@ def takes(tmp_path):
 
 
 def run(argv, capsys):
-    code = main([str(a) for a in argv])
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:  # argparse usage errors
+        code = e.code
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -97,11 +100,7 @@ def bad_cases(tmp, neutral, slow, gesture):
 def test_every_bad_input_is_one_line_exit_2(takes, capsys):
     tmp = takes[0]
     for argv, needle in bad_cases(*takes):
-        code, out, err = run(argv, capsys) if argv[0] != "frobnicate" else (None, "", "")
-        if code is None:
-            with pytest.raises(SystemExit) as e:
-                main(argv)
-            code, err = e.value.code, capsys.readouterr().err
+        code, _, err = run(argv, capsys)
         assert code == 2, argv
         assert needle in err, (argv, err)
         assert len(err.strip().splitlines()) == 1, err

@@ -80,7 +80,7 @@ def test_bad_json(tmp_path):
         read_trajectory(tmp_path / "missing.csv")
     with pytest.raises(InputError, match="extension"):
         write_trajectory(swing(), tmp_path / "t.txt")
-    bad = {**doc, "positions": [[0.0] * 9, [float("nan")] * 9] + doc["positions"][2:]}
+    bad = {**doc, "positions": [[0.0] * 9, [float("nan")] * 9, *doc["positions"][2:]]}
     with pytest.raises(InputError, match="non-finite"):
         trajectory_from_dict(json.loads(json.dumps(bad)), "x.json")
 

@@ -286,7 +286,7 @@ def test_keys_are_hit_exactly(interpolation):
     spec = spec_of(keys, interpolation)
     traj = compile_keyframes(spec)
     for key in spec.keyframes:
-        k = int(round(key.t * 100))
+        k = round(key.t * 100)
         assert traj.times[k] == pytest.approx(key.t, abs=1e-12)
         np.testing.assert_allclose(traj.positions[k], key.pose, atol=1e-12)
     held = (traj.times >= 1.3 - 1e-9) & (traj.times <= 1.6 + 1e-9)
@@ -323,14 +323,14 @@ def test_spline_passes_keys_without_stopping_and_stops_at_the_ends():
     assert _contact_order(spec, 2.4, -1) == pytest.approx(3.0, abs=0.05)
     traj = compile_keyframes(spec)
     v = np.gradient(traj.positions, traj.times, axis=0)
-    np.testing.assert_allclose(v[[0, -1]], 0.0, atol=1e-3)
+    assert np.abs(v[[0, -1]]).max() < 0.01 * np.abs(v).max()  # one frame from rest: ~jerk·dt²
     assert v[70, J["elbow_flex"]] > 0.5  # moving through the key at 0.7 s
-    # C²: acceleration is continuous through the key it passes (second differences either side)
-    h = 1e-3
-    q = evaluate_keyframes(spec, 0.7 + h * np.arange(-3, 4))
-    acc_left = (q[0] - 2 * q[1] + q[2]) / h**2
-    acc_right = (q[4] - 2 * q[5] + q[6]) / h**2
-    np.testing.assert_allclose(acc_left, acc_right, atol=0.05 * np.abs(acc_left).max() + 1e-6)
+    # C²: the acceleration jump across the key it passes vanishes with the stencil width h
+    def jump(h):
+        q = evaluate_keyframes(spec, 0.7 + h * np.arange(-3, 4))
+        return np.abs((q[0] - 2 * q[1] + q[2]) - (q[4] - 2 * q[5] + q[6])).max() / h**2
+
+    assert jump(1e-4) < 0.2 * jump(1e-3)
 
 
 def test_spline_turns_back_at_a_key_without_overshooting():
@@ -367,3 +367,15 @@ def test_a_held_key_is_a_stop_in_a_spline():
     stopped = [moving[0], (0.7, {"elbow_flex": 1.0}, 0.0), *moving[2:]]
     assert _contact_order(spec_of(moving, "spline"), 0.7, 1) == pytest.approx(1.0, abs=0.05)
     assert _contact_order(spec_of(stopped, "spline"), 0.7, 1) == pytest.approx(3.0, abs=0.05)
+
+
+def test_a_shallow_segment_between_steep_ones_stays_monotone():
+    """A long, shallow segment between short, steep ones: Fritsch–Carlson gives both of its keys
+    about 2.6× its slope, and a quintic with more than 15/7× at both ends dips back. The cap
+    keeps it monotone."""
+    keys = [(0.0, {}, None), (0.2, {"elbow_flex": 1.0}, None), (1.2, {"elbow_flex": 1.1}, None),
+            (1.4, {"elbow_flex": 1.8}, None), (2.4, {}, None)]
+    traj = compile_keyframes(spec_of(keys, "spline", rate=1000.0))
+    e = traj.positions[:, J["elbow_flex"]]
+    rising = traj.times <= 1.4
+    assert np.all(np.diff(e[rising]) >= -1e-12)

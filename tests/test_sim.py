@@ -133,12 +133,17 @@ def test_forces_are_what_mujoco_computes(arm):
 
 
 def test_contacts_stop_the_arm_unless_disabled(arm):
-    into = keyed_motion([{}, {"elbow_flex": 1.2}], [0, 1.5])
+    into = keyed_motion([{}, {"sternum_flex": 0.68, "shoulder_flex": 0.8, "elbow_flex": 0.1}],
+                        [0, 1.5])
     with_table = simulate(into, arm, hold=0.5)
     without = simulate(into, arm, hold=0.5, contacts=False)
-    j = J["elbow_flex"]
-    assert without.qpos[-1, j] == pytest.approx(1.2, abs=0.03)
-    assert with_table.qpos[-1, j] < 1.2 - 0.1
+    j = J["shoulder_flex"]
+    assert without.qpos[-1, j] == pytest.approx(0.8, abs=0.03)
+    top = arm.model.geom("table").pos[2] + arm.model.geom("table").size[2]
+    low_free = arm.site_path(without.qpos, "hand")[:, 2].min()
+    low_table = arm.site_path(with_table.qpos, "hand")[:, 2].min()
+    assert low_free < top  # without contacts the hand centre goes below the table top
+    assert low_table > low_free + 0.02  # the table holds the hand up
     assert with_table.times[-1] == pytest.approx(2.0)
 
 

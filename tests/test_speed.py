@@ -8,6 +8,7 @@ from hypothesis.extra.numpy import arrays
 
 from styler.speed import (
     BINS,
+    TEMPO_CAP,
     SpeedTemplate,
     SpeedTerm,
     arc_length,
@@ -68,7 +69,7 @@ def test_warps_are_monotone_and_scale_duration(n_shape, e_shape, tn, te, w):
         new = warp_period(t, path, terms, mode)
         assert np.all(np.diff(new) > 0)
         assert new[0] == 0.0
-        assert np.isclose(new[-1], 1.2 * (te / tn) ** w)
+        assert np.isclose(new[-1], 1.2 * np.clip(te / tn, 1 / TEMPO_CAP, TEMPO_CAP) ** w)
 
 
 @settings(max_examples=30, deadline=None)
@@ -150,3 +151,8 @@ def test_arc_length():
 def test_intensity_is_an_exponent_on_the_tempo(w):
     n, e = tmpl(np.ones(BINS), 1.0), tmpl(np.ones(BINS), 2.0)
     assert np.isclose(duration_factor([SpeedTerm(n, e, w)]), 2.0**w)
+
+
+def test_tempo_is_capped():
+    n, e = tmpl(np.ones(BINS), 1.0), tmpl(np.ones(BINS), 10.0)
+    assert np.isclose(duration_factor([SpeedTerm(n, e, 1.0)]), TEMPO_CAP)

@@ -1,0 +1,658 @@
+"""The real Dynamixel bus through dynamixel-sdk: open, verify and set up the arm's servos, then
+stream goal positions and read present values in group transfers.
+
+Every goal is clamped to the joint's range in ticks here, at the wire (the servos' own position
+limits, written at setup, are the second line). Failures become `BusError` with a `kind` and a
+one-line message. The fast sync read is done with the packet handler's own two calls
+(`syncReadTx`, `rxPacket`) instead of `GroupSyncRead.fastSyncRead`, which raises IndexError on
+short replies and throws away the per-servo error bytes (the hardware alert bit): here the reply
+is parsed segment by segment with its running CRCs, so a chain cut short at a silent servo is
+told apart from line noise, and the servos before the cut still count.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from dynamixel_sdk import (
+    COMM_RX_CORRUPT,
+    COMM_RX_TIMEOUT,
+    COMM_SUCCESS,
+    GroupSyncWrite,
+    PacketHandler,
+    PortHandler,
+)
+
+from hw import units
+from hw.config import ArmConfig
+from styler.errors import InputError
+from styler.servos import SERVO_BY_MODEL_NUMBER, SERVOS
+
+# control table (X-series, Protocol 2.0)
+FIRMWARE, RETURN_DELAY, DRIVE_MODE, OPERATING_MODE = 6, 9, 10, 11
+VELOCITY_LIMIT, MAX_POSITION, MIN_POSITION = 44, 48, 52
+TORQUE_ENABLE, STATUS_RETURN_LEVEL, HARDWARE_ERROR = 64, 68, 70
+BUS_WATCHDOG, PROFILE_ACCELERATION, GOAL_POSITION = 98, 108, 116
+PRESENT_CURRENT, PRESENT_POSITION, PRESENT_TEMPERATURE = 126, 132, 146
+EEPROM_START, EEPROM_LENGTH = RETURN_DELAY, MIN_POSITION + 4 - RETURN_DELAY
+HEALTH_START, HEALTH_LENGTH = PRESENT_CURRENT, PRESENT_TEMPERATURE + 1 - PRESENT_CURRENT
+POSITION_MODE = 3
+REVERSE_BIT = 0x01
+ALERT = 0x80
+
+HARDWARE_ERRORS = {0x01: "input voltage", 0x04: "overheating", 0x08: "motor encoder",
+                   0x10: "electrical shock", 0x20: "overload"}
+"""Hardware Error Status (70) bits."""
+
+KINDS = ("timeout", "corrupt", "hardware_error", "model_mismatch", "no_reply", "refused", "port")
+"""BusError kinds: a reply that did not come / came garbled, a servo's hardware error, a servo
+of another model than configured, a servo that never answered its ping at setup, a request the
+servo answered with an error code, a packet that could not be sent."""
+
+SDK_LATENCY_MS = 16.0
+"""dynamixel-sdk's hard-coded LATENCY_TIMER: its packet timeout is wire time + 2·16 + 2 ms."""
+
+PTY_LATENCY_MS = 4.0
+"""Latency assumed for a pseudo-terminal (the fake bus): no USB adapter, only the scheduling of
+two processes on a loaded machine, so a missing reply costs 10 ms instead of the SDK's 34 ms."""
+
+SYSFS_USB_SERIAL = Path("/sys/bus/usb-serial/devices")
+CORRUPT_TRIES = 10
+"""Attempts of an idempotent setup transaction whose replies arrive garbled."""
+TIMEOUT_TRIES = 2
+"""Attempts of a setup transaction that gets no reply (a missing servo costs little)."""
+READ_TRIES = 5
+"""Attempts of the full reads outside the control loop (soft start pose, safe-state checks)."""
+QUIET = 0.001
+"""Seconds without a byte after which the line counts as drained."""
+
+
+class BusError(Exception):
+    """A failure on the bus: `kind` (one of KINDS), a one-line message, the servo IDs involved
+    and, for hardware errors, the Hardware Error Status bits by ID."""
+
+    def __init__(self, kind: str, message: str, ids: tuple[int, ...] = (),
+                 bits: dict[int, int] | None = None):
+        self.kind = kind
+        self.message = message
+        self.ids = ids
+        self.bits = bits or {}
+        super().__init__(message)
+
+
+def decode_hardware_error(bits: int) -> tuple[str, ...]:
+    """Names of the Hardware Error Status bits that are set."""
+    names = [name for bit, name in HARDWARE_ERRORS.items() if bits & bit]
+    names += [f"bit 0x{b:02X}" for b in (0x02, 0x40, 0x80) if bits & b]
+    return tuple(names)
+
+
+def adapter_latency(port: str, sysfs: Path = SYSFS_USB_SERIAL) -> float | None:
+    """The USB-serial adapter's latency timer in ms (FTDI sysfs), None when there is none."""
+    name = os.path.basename(os.path.realpath(port))
+    try:
+        return float((sysfs / name / "latency_timer").read_text().strip())
+    except (OSError, ValueError):
+        return None
+
+
+def is_pty(port: str) -> bool:
+    """Whether a port path is a pseudo-terminal (the fake bus)."""
+    return os.path.realpath(port).startswith(("/dev/pts/", "/dev/ttys"))
+
+
+def latency_warning(port: str, latency: float | None) -> str | None:
+    """The one-line warning for an adapter whose latency timer slows every reply."""
+    if latency is None or latency <= 1.0:
+        return None
+    name = os.path.basename(os.path.realpath(port))
+    return (f"{port}: USB adapter latency timer is {latency:g} ms (each reply waits that long; "
+            f"set it to 1: echo 1 | sudo tee {SYSFS_USB_SERIAL / name / 'latency_timer'})")
+
+
+class _Port(PortHandler):
+    """dynamixel-sdk's port with the packet timeout computed from the adapter's real latency
+    (the SDK hard-codes 16 ms), so a silent servo is noticed within a control period or two."""
+
+    def __init__(self, path: str, latency_ms: float):
+        super().__init__(path)
+        self.latency_ms = latency_ms
+
+    def setPacketTimeout(self, packet_length):  # the SDK's name
+        self.packet_start_time = self.getCurrentTime()
+        self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + 2.0
+
+
+@dataclass(frozen=True)
+class Connection:
+    """An open port with its packet handler, and what was noticed while opening it."""
+
+    port: PortHandler
+    ph: PacketHandler
+    path: str
+    baud: int
+    latency_ms: float
+    warnings: tuple[str, ...]
+
+
+def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connection:
+    """Open a serial port for Protocol 2.0 at `baud`; InputError when it cannot be opened."""
+    pty = is_pty(path)
+    port = _Port(path, SDK_LATENCY_MS)
+    try:
+        opened = port.setBaudRate(baud)
+    except (OSError, ValueError) as e:  # serial.SerialException is an OSError
+        raise InputError(f"cannot open the serial port: {e}", source=path) from None
+    if not opened:
+        raise InputError(f"dynamixel-sdk refuses baud rate {baud}", source=path)
+    warnings = []
+    # ASYNC_LOW_LATENCY makes the ftdi_sio driver set its latency timer to 1 ms; a pty (or a
+    # driver without the flag) refuses it, and there is nothing to lower then
+    with contextlib.suppress(ValueError, OSError, AttributeError, NotImplementedError):
+        port.ser.set_low_latency_mode(True)
+    measured = None if pty else adapter_latency(path)
+    warning = latency_warning(path, measured)
+    if warning:
+        warnings.append(warning)
+    if latency_ms is None:
+        latency_ms = PTY_LATENCY_MS if pty else (measured if measured is not None
+                                                 else SDK_LATENCY_MS)
+    port.latency_ms = latency_ms
+    return Connection(port, PacketHandler(2.0), path, baud, latency_ms, tuple(warnings))
+
+
+@dataclass(frozen=True, eq=False)
+class Reading:
+    """One group read of the arm's servos, arrays in joint order.
+
+    `ticks` holds present positions where `ok`; `alert` marks servos whose status carried the
+    hardware alert bit. `failure` is None when every servo was read, "silent" when the replies
+    stopped cleanly at `failed_id` (no reply from it, in the fast and the plain read alike), or
+    "corrupt" (garbled replies). Health reads add raw Present Current (or Load on XL430),
+    Present Temperature (°C) and Hardware Error Status (-1 where unknown).
+    """
+
+    ticks: np.ndarray
+    ok: np.ndarray
+    alert: np.ndarray
+    failure: str | None = None
+    failed_id: int | None = None
+    retried: bool = False
+    current: np.ndarray | None = None
+    temperature: np.ndarray | None = None
+    hardware_error: np.ndarray | None = None
+
+    @property
+    def comm(self) -> str:
+        """Short status for logs: ok, retried, silent:ID or corrupt."""
+        if self.failure == "silent":
+            return f"silent:{self.failed_id}"
+        if self.failure:
+            return self.failure
+        return "retried" if self.retried else "ok"
+
+
+@dataclass
+class _Group:
+    data: dict[int, bytes]
+    errors: dict[int, int]
+    failure: str | None = None  # None, "silent" or "corrupt"
+    failed_id: int | None = None
+
+
+class Bus:
+    """The arm's servos on one port: `with Bus(config) as bus:` opens the port, pings and checks
+    every configured servo, sets it up and enables torque (holding the present pose)."""
+
+    def __init__(self, config: ArmConfig, port: str | None = None, baud: int | None = None, *,
+                 latency_ms: float | None = None):
+        self.config = config
+        self.path = port or config.bus.port
+        self.baud = baud or config.bus.baud
+        self.ids = config.ids
+        self.lo, self.hi = config.limit_ticks()
+        self._latency = latency_ms
+        self._index = {servo_id: k for k, servo_id in enumerate(self.ids)}
+        self.conn: Connection | None = None
+        self.warnings: list[str] = []
+        self.firmware: dict[int, int] = {}
+        self.ready = False
+
+    # ---- lifecycle ----------------------------------------------------------------------
+
+    def __enter__(self) -> Bus:
+        self.open()
+        try:
+            self.verify()
+            self.setup()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is not None and self.ready:
+                with contextlib.suppress(Exception):  # best effort: the error itself matters
+                    self.safe_stop()
+        finally:
+            self.close()
+
+    def open(self) -> None:
+        """Open the port (InputError if it cannot be opened); warnings go to `self.warnings`."""
+        self.conn = open_port(self.path, self.baud, self._latency)
+        self.warnings.extend(self.conn.warnings)
+
+    def close(self) -> None:
+        """Close the port; the servos stay as they are (holding, or torque off)."""
+        if self.conn is not None:
+            with contextlib.suppress(OSError):
+                self.conn.port.closePort()
+            self.conn = None
+        self.ready = False
+
+    def name(self, servo_id: int) -> str:
+        """'ID 3 (shoulder_flex)'."""
+        try:
+            return f"ID {servo_id} ({self.config.by_id(servo_id).joint})"
+        except KeyError:
+            return f"ID {servo_id}"
+
+    # ---- setup --------------------------------------------------------------------------
+
+    def verify(self) -> None:
+        """Ping every configured servo and compare its model number with the configuration;
+        then refuse servos that report a hardware error. One BusError names every culprit."""
+        missing, wrong = [], []
+        for joint in self.config.joints:
+            found = self._ping(joint.id)
+            if found is None:
+                missing.append(joint.id)
+                continue
+            model, firmware = found
+            self.firmware[joint.id] = firmware
+            expected = SERVOS[joint.model].model_number
+            if model != expected:
+                seen = SERVO_BY_MODEL_NUMBER.get(model)
+                wrong.append(f"{self.name(joint.id)} is model {model}"
+                             f"{f' ({seen.name})' if seen else ''}, the configuration says "
+                             f"{joint.model} (model {expected})")
+        if missing:
+            names = ", ".join(self.name(i) for i in missing)
+            raise BusError("no_reply", f"no reply from {names} at {self.baud} bps on "
+                           f"{self.path} (power, wiring, ID and baud rate?)", tuple(missing))
+        if wrong:
+            raise BusError("model_mismatch", "; ".join(wrong) + f" ({self.config.source})",
+                           tuple(self.ids))
+        faulty = {}
+        for servo_id in self.ids:
+            self._ensure_status_return(servo_id)
+            bits = self._read(servo_id, HARDWARE_ERROR, 1)[0]
+            if bits:
+                faulty[servo_id] = bits
+        if faulty:
+            raise BusError("hardware_error", "; ".join(
+                f"{self.name(i)} reports a hardware error: {', '.join(decode_hardware_error(b))}"
+                f" (0x{b:02X})" for i, b in faulty.items())
+                + " (power-cycle or reboot the servo to clear it)", tuple(faulty), faulty)
+
+    def setup(self) -> None:
+        """Torque off; Return Delay 0, position mode, no reversal, position limits from the
+        joint ranges, velocity limit from the no-load speed (EEPROM, written only when it
+        differs); no profile, bus watchdog cleared; then torque on, holding the present pose."""
+        lo, hi = self.lo, self.hi
+        for k, joint in enumerate(self.config.joints):
+            servo_id = joint.id
+            self._write(servo_id, TORQUE_ENABLE, 1, 0)
+            eeprom = self._read(servo_id, EEPROM_START, EEPROM_LENGTH)
+
+            def current(address: int, size: int, eeprom=eeprom) -> int:
+                at = address - EEPROM_START
+                return int.from_bytes(bytes(eeprom[at:at + size]), "little")
+
+            drive = current(DRIVE_MODE, 1)
+            if drive & REVERSE_BIT:
+                self.warnings.append(f"{self.name(servo_id)}: Drive Mode had reverse direction "
+                                     "set; cleared (the direction lives in the configuration)")
+            velocity = int(units.rad_s_to_velocity_units(joint.servo.no_load_speed))
+            wanted = ((RETURN_DELAY, 1, 0), (DRIVE_MODE, 1, drive & ~REVERSE_BIT),
+                      (OPERATING_MODE, 1, POSITION_MODE), (VELOCITY_LIMIT, 4, velocity),
+                      (MAX_POSITION, 4, int(hi[k])), (MIN_POSITION, 4, int(lo[k])))
+            for address, size, value in wanted:
+                if current(address, size) != value:
+                    self._write(servo_id, address, size, value)
+            self._write(servo_id, PROFILE_ACCELERATION, 8, 0)  # acceleration and velocity: none
+            self._write(servo_id, BUS_WATCHDOG, 1, 0)
+        for servo_id in self.ids:
+            self._write(servo_id, TORQUE_ENABLE, 1, 1)
+        self.ready = True
+
+    def arm_watchdog(self) -> None:
+        """Set the servos' Bus Watchdog from the configuration (20 ms units; 0 leaves it off):
+        from now on a host that stops talking leaves the servos stopped, not moving."""
+        value = self.config.safety.watchdog
+        for servo_id in self.ids:
+            self._write(servo_id, BUS_WATCHDOG, 1, 0)  # clears a trip from an earlier run
+            if value:
+                self._write(servo_id, BUS_WATCHDOG, 1, value)
+
+    # ---- the control loop's transfers ----------------------------------------------------
+
+    def clamp(self, ticks) -> np.ndarray:
+        """Goal ticks (9,) clamped to the joints' ranges."""
+        return np.clip(np.rint(np.asarray(ticks, dtype=float)), self.lo, self.hi).astype(np.int64)
+
+    def write_goals(self, ticks, ids: tuple[int, ...] | None = None) -> np.ndarray:
+        """Sync write Goal Position (9 values in joint order, clamped to the joint ranges) to
+        `ids` (default all); returns the clamped goals."""
+        goal = self.clamp(ticks)
+        ids = self.ids if ids is None else ids
+        self._sync_write(GOAL_POSITION, 4, {i: int(goal[self._index[i]]) for i in ids})
+        return goal
+
+    def read(self, health: bool = False, exclude: tuple[int, ...] = ()) -> Reading:
+        """Present positions of every servo not excluded (fast sync read, then a plain sync read
+        of the ones it missed); with `health` also current, temperature and error status."""
+        ids = [i for i in self.ids if i not in exclude]
+        n = len(self.ids)
+        ticks = np.zeros(n, np.int64)
+        ok = np.zeros(n, bool)
+        alert = np.zeros(n, bool)
+        address, length = (HEALTH_START, HEALTH_LENGTH) if health else (PRESENT_POSITION, 4)
+        group = self._fast_read(address, length, ids)
+        retried = False
+        failure, failed_id = None, None
+        missing = [i for i in ids if i not in group.data]
+        if missing:
+            retried = True
+            self._drain()
+            plain = self._plain_read(address, length, missing)
+            if plain.failure is not None:
+                self._drain()
+            group.data.update(plain.data)
+            group.errors.update(plain.errors)
+            if plain.failure is not None:
+                failed_id = plain.failed_id
+                silent = (group.failure == "silent" and plain.failure == "silent"
+                          and group.failed_id == plain.failed_id)
+                failure = "silent" if silent else "corrupt"
+        current = temperature = hardware = None
+        if health:
+            current = np.zeros(n, np.int64)
+            temperature = np.zeros(n, np.int64)
+        for servo_id, data in group.data.items():
+            k = self._index[servo_id]
+            at = PRESENT_POSITION - address
+            ticks[k] = int(units.to_signed(int.from_bytes(data[at:at + 4], "little"), 4))
+            ok[k] = True
+            alert[k] = bool(group.errors.get(servo_id, 0) & ALERT)
+            if health:
+                current[k] = int(units.to_signed(int.from_bytes(data[0:2], "little"), 2))
+                temperature[k] = data[PRESENT_TEMPERATURE - address]
+        if health:
+            hardware = np.full(n, -1, np.int64)
+            errors = self._fast_read(HARDWARE_ERROR, 1, [i for i in ids if i in group.data])
+            for servo_id, data in errors.data.items():
+                hardware[self._index[servo_id]] = data[0]
+        return Reading(ticks, ok, alert, failure, failed_id, retried, current, temperature,
+                       hardware)
+
+    def read_positions(self, tries: int = READ_TRIES) -> np.ndarray:
+        """Present positions of all servos (9,), retried; BusError when a servo stays silent."""
+        reading = None
+        for _ in range(tries):
+            reading = self.read()
+            if reading.ok.all():
+                return reading.ticks
+        kind = "timeout" if reading.failure == "silent" else "corrupt"
+        raise BusError(kind, f"cannot read the present position of "
+                       f"{self.name(reading.failed_id)} ({tries} tries: "
+                       f"{'no reply' if kind == 'timeout' else 'garbled replies'})",
+                       (reading.failed_id,))
+
+    def hardware_errors(self, ids) -> dict[int, int | None]:
+        """Hardware Error Status bits of some servos (None for a servo that does not answer)."""
+        out: dict[int, int | None] = {}
+        for servo_id in ids:
+            try:
+                out[servo_id] = self._read(servo_id, HARDWARE_ERROR, 1, tries=3)[0]
+            except BusError:
+                out[servo_id] = None
+        return out
+
+    def torque_enabled(self, ids) -> dict[int, bool | None]:
+        """Torque Enable of some servos (None for a servo that does not answer)."""
+        out: dict[int, bool | None] = {}
+        for servo_id in ids:
+            try:
+                out[servo_id] = self._read(servo_id, TORQUE_ENABLE, 1, tries=3)[0] == 1
+            except BusError:
+                out[servo_id] = None
+        return out
+
+    # ---- safe states --------------------------------------------------------------------
+
+    def hold(self, exclude: tuple[int, ...] = (), last: np.ndarray | None = None) -> np.ndarray:
+        """Goal = present position for every servo not excluded (fresh read; `last` known
+        positions for servos that do not answer it); returns the goals written (9,)."""
+        reading = self.read(exclude=exclude)
+        ticks = reading.ticks.copy()
+        known = reading.ok.copy()
+        if last is not None:
+            ticks[~known] = np.asarray(last)[~known]
+            known[:] = True
+        ids = tuple(i for k, i in enumerate(self.ids) if known[k] and i not in exclude)
+        return self.write_goals(ticks, ids)
+
+    def torque_off(self, exclude: tuple[int, ...] = (), tries: int = 3) -> tuple[int, ...]:
+        """Torque off on every servo not excluded; returns the IDs where it is not confirmed."""
+        ids = [i for i in self.ids if i not in exclude]
+        pending = list(ids)
+        for _ in range(tries):
+            self._sync_write(TORQUE_ENABLE, 1, dict.fromkeys(pending, 0))
+            group = self._fast_read(TORQUE_ENABLE, 1, pending)
+            if group.failure is not None:
+                group.data.update(self._plain_read(TORQUE_ENABLE, 1, [
+                    i for i in pending if i not in group.data]).data)
+            pending = [i for i in pending if group.data.get(i, b"\x01")[0] != 0]
+            if not pending:
+                break
+        return tuple(pending)
+
+    def safe_stop(self, exclude: tuple[int, ...] = (), last: np.ndarray | None = None) -> str:
+        """Put the servos in the configured safe state; returns "hold" or "torque_off"."""
+        if self.config.safety.safe_state == "torque_off":
+            self.torque_off(exclude)
+            return "torque_off"
+        self.hold(exclude, last)
+        return "hold"
+
+    # ---- transactions -------------------------------------------------------------------
+
+    def _conn(self) -> Connection:
+        if self.conn is None:
+            raise RuntimeError("the bus is not open")
+        self.conn.port.is_using = False  # an interrupted transaction must not block the next
+        return self.conn
+
+    def _ping(self, servo_id: int) -> tuple[int, int] | None:
+        """(model number, firmware) of a servo, None if it does not answer the ping."""
+        corrupt = timeouts = 0
+        while True:
+            c = self._conn()
+            model, result, _ = c.ph.ping(c.port, servo_id)
+            if result == COMM_SUCCESS:
+                return model, self._read(servo_id, FIRMWARE, 1)[0]
+            if result == COMM_RX_TIMEOUT:
+                timeouts += 1
+                if timeouts >= TIMEOUT_TRIES:
+                    return None
+            else:
+                corrupt += 1
+                if corrupt >= CORRUPT_TRIES:
+                    raise BusError("corrupt", f"garbled replies from {self.name(servo_id)} to "
+                                   f"{corrupt} pings: wiring, termination or baud rate?",
+                                   (servo_id,))
+
+    def _ensure_status_return(self, servo_id: int) -> None:
+        """Status Return Level 2 (every instruction answered), which setup relies on."""
+        try:
+            level = self._read(servo_id, STATUS_RETURN_LEVEL, 1)[0]
+        except BusError as e:
+            if e.kind != "timeout":
+                raise
+            level = 0  # answers pings only
+        if level == 2:
+            return
+        c = self._conn()
+        c.ph.write1ByteTxOnly(c.port, servo_id, STATUS_RETURN_LEVEL, 2)
+        level = self._read(servo_id, STATUS_RETURN_LEVEL, 1)[0]
+        if level != 2:
+            raise BusError("refused", f"{self.name(servo_id)} keeps Status Return Level "
+                           f"{level} after writing 2", (servo_id,))
+
+    def _transact(self, servo_id: int, what: str, call, tries: int | None = None):
+        """Run one unicast request with retries; raise BusError for silence, garbage or an
+        error code in the status. Returns the call's data (if any)."""
+        corrupt = timeouts = 0
+        while True:
+            data, result, error = call(self._conn())
+            if result == COMM_SUCCESS:
+                code = error & ~ALERT
+                if code:
+                    raise BusError("refused", f"{self.name(servo_id)} refused {what}: "
+                                   f"{self._conn().ph.getRxPacketError(code)}", (servo_id,))
+                return data
+            if result == COMM_RX_TIMEOUT:
+                timeouts += 1
+                if timeouts >= (tries or TIMEOUT_TRIES):
+                    raise BusError("timeout", f"no reply from {self.name(servo_id)} to {what}",
+                                   (servo_id,))
+            elif result == COMM_RX_CORRUPT:
+                corrupt += 1
+                if corrupt >= (tries or CORRUPT_TRIES):
+                    raise BusError("corrupt", f"garbled replies from {self.name(servo_id)} to "
+                                   f"{what} ({corrupt} tries)", (servo_id,))
+            else:
+                raise BusError("port", f"{what} to {self.name(servo_id)} could not be sent: "
+                               f"{self._conn().ph.getTxRxResult(result)}", (servo_id,))
+
+    def _read(self, servo_id: int, address: int, length: int, tries: int | None = None) -> list:
+        def call(c: Connection):
+            data, result, error = c.ph.readTxRx(c.port, servo_id, address, length)
+            if result == COMM_SUCCESS and len(data) != length and not error & ~ALERT:
+                result = COMM_RX_CORRUPT
+            return data, result, error
+
+        return self._transact(servo_id, f"a read of {length} byte(s) at {address}", call, tries)
+
+    def _write(self, servo_id: int, address: int, size: int, value: int) -> None:
+        data = list((int(value) & ((1 << 8 * size) - 1)).to_bytes(size, "little"))
+
+        def call(c: Connection):
+            result, error = c.ph.writeTxRx(c.port, servo_id, address, size, data)
+            return None, result, error
+
+        self._transact(servo_id, f"writing {value} at address {address}", call)
+
+    def _sync_write(self, address: int, size: int, values: dict[int, int]) -> None:
+        if not values:
+            return
+        c = self._conn()
+        writer = GroupSyncWrite(c.port, c.ph, address, size)
+        mask = (1 << 8 * size) - 1
+        for servo_id, value in values.items():
+            writer.addParam(servo_id, list((int(value) & mask).to_bytes(size, "little")))
+        writer.txPacket()
+
+    def _fast_read(self, address: int, length: int, ids: list[int]) -> _Group:
+        """Fast sync read, parsed segment by segment: [ERR, ID, data, CRC] each, CRC running
+        from the packet's first byte. A reply cut at a segment boundary after valid segments
+        (or no reply at all) is a silent servo; anything else that does not parse is corrupt."""
+        group = _Group({}, {})
+        if not ids:
+            return group
+        c = self._conn()
+        if c.ph.syncReadTx(c.port, address, length, ids, len(ids), True) != COMM_SUCCESS:
+            c.port.is_using = False
+            group.failure, group.failed_id = "corrupt", ids[0]
+            return group
+        packet, result = c.ph.rxPacket(c.port, True)
+        packet = bytes(packet)
+        if result == COMM_RX_TIMEOUT and not packet:
+            group.failure, group.failed_id = "silent", ids[0]
+            return group
+        step = length + 4
+        header = (len(packet) >= 8 and packet[4] == 0xFE and packet[7] == 0x55
+                  and packet[5] | packet[6] << 8 == 1 + step * len(ids))
+        if not header:
+            group.failure, group.failed_id = "corrupt", ids[0]
+            return group
+        crc = c.ph.updateCRC(0, packet, 8)
+        at = 8
+        for servo_id in ids:
+            if at == len(packet) and result != COMM_SUCCESS:
+                group.failure, group.failed_id = "silent", servo_id
+                return group
+            segment = packet[at:at + step]
+            if len(segment) < step or segment[1] != servo_id:
+                break
+            crc = c.ph.updateCRC(crc, segment, length + 2)
+            if crc != segment[-2] | segment[-1] << 8:
+                break
+            crc = c.ph.updateCRC(crc, segment[-2:], 2)
+            group.errors[servo_id] = segment[0]
+            group.data[servo_id] = segment[2:2 + length]
+            at += step
+        else:
+            return group
+        group.failure = "corrupt"
+        group.failed_id = next(i for i in ids if i not in group.data)
+        return group
+
+    def _drain(self) -> None:
+        """Discard late replies until the line is quiet (bounded by one packet timeout), so a
+        reply that missed its deadline is not taken for the answer to the next request."""
+        c = self._conn()
+        ser = c.port.ser
+        now = time.perf_counter()
+        end = now + (2.0 * c.latency_ms + 2.0) / 1000.0
+        quiet_since = now
+        while now < end:
+            waiting = ser.in_waiting
+            if waiting:
+                ser.read(waiting)
+                quiet_since = now
+            elif now - quiet_since > QUIET:
+                return
+            time.sleep(0.0001)
+            now = time.perf_counter()
+
+    def _plain_read(self, address: int, length: int, ids: list[int]) -> _Group:
+        """Plain sync read (one status per servo, in order); stops at the first failure."""
+        group = _Group({}, {})
+        if not ids:
+            return group
+        c = self._conn()
+        if c.ph.syncReadTx(c.port, address, length, ids, len(ids), False) != COMM_SUCCESS:
+            c.port.is_using = False
+            group.failure, group.failed_id = "corrupt", ids[0]
+            return group
+        for servo_id in ids:
+            try:
+                data, result, error = c.ph.readRx(c.port, servo_id, length)
+            except IndexError:
+                data, result, error = [], COMM_RX_CORRUPT, 0
+            if result != COMM_SUCCESS or len(data) != length:
+                group.failure = "silent" if result == COMM_RX_TIMEOUT else "corrupt"
+                group.failed_id = servo_id
+                break
+            group.data[servo_id] = bytes(data)
+            group.errors[servo_id] = error
+        c.port.is_using = False
+        return group

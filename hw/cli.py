@@ -1,0 +1,214 @@
+"""The hardware commands: `play ... --hw` and `servos scan`, as functions the `styler` CLI calls
+on its --hw path (`run_play`, `run_scan`) and as `python -m hw.cli play|servos scan ...`.
+
+Exit status: 0 done, 1 refused / a fault / servos not as configured, 2 bad input, 130 after
+Ctrl-C (the servos were put in the safe state first), 143 after SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from typing import TextIO
+
+import numpy as np
+
+from hw.bus import BusError
+from hw.config import MAX_ID, load_config
+from hw.stream import Progress, Refused, StreamResult, play_hw
+from styler.arm import JOINTS
+from styler.errors import InputError
+
+PROGRESS_INTERVAL = 0.1
+"""Seconds between redraws of the live progress line."""
+
+PHASES = {"soft_start": "soft start", "play": "play", "rest": "to rest"}
+
+
+class _ArgumentError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line instead of usage + error
+        raise _ArgumentError(message)
+
+
+def parse_ids(text: str) -> list[int]:
+    """Servo IDs from ranges and lists: "1-9", "1,3,5", "1-3,7"."""
+    ids: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        lo, sep, hi = part.partition("-")
+        try:
+            first, last = (int(lo), int(hi)) if sep else (int(part), int(part))
+        except ValueError:
+            raise InputError(f"{part!r} is not an ID or a range like 1-9", source="--ids") from None
+        if not 0 <= first <= last <= MAX_ID:
+            raise InputError(f"{part!r}: IDs must be 0..{MAX_ID}, low to high", source="--ids")
+        ids.extend(range(first, last + 1))
+    return ids
+
+
+def format_progress(p: Progress) -> str:
+    """The live line: phase, time / duration, tracking error and its joint."""
+    error = "—" if np.isnan(p.tracking_error) else f"{p.tracking_error:.3f} rad ({p.worst_joint})"
+    return f"{PHASES.get(p.phase, p.phase):>10} {p.t:6.2f}/{p.duration:.2f} s  tracking {error}"
+
+
+def format_result(result: StreamResult) -> str:
+    """Two lines: the final state, then the figures of the run."""
+    errors = np.array(result.max_tracking_error, dtype=float)
+    if np.isfinite(errors).any():
+        k = int(np.nanargmax(errors))
+        tracking = f"max tracking error {errors[k]:.3f} rad ({JOINTS[k]})"
+    else:
+        tracking = "no position read back"
+    return (f"{result.reason}\n"
+            f"{result.cycles} cycles at {result.rate:.1f} Hz (period jitter p50 "
+            f"{result.jitter_p50 * 1e3:.2f} ms, p99 {result.jitter_p99 * 1e3:.2f} ms, "
+            f"{result.skipped} slots skipped); {tracking}")
+
+
+class _ProgressLine:
+    """Prints progress with a carriage return on a terminal, throttled; nothing elsewhere."""
+
+    def __init__(self, out: TextIO):
+        self.out = out
+        self.tty = out.isatty()
+        self.last = 0.0
+        self.width = 0
+
+    def __call__(self, p: Progress) -> None:
+        now = time.monotonic()
+        if not self.tty or now - self.last < PROGRESS_INTERVAL:
+            return
+        self.last = now
+        line = format_progress(p)
+        self.width = max(self.width, len(line))
+        self.out.write("\r" + line.ljust(self.width))
+        self.out.flush()
+
+    def clear(self) -> None:
+        if self.tty and self.width:
+            self.out.write("\r" + " " * self.width + "\r")
+            self.out.flush()
+
+
+def run_play(prepared, *, port: str | None, baud: int | None = None, rate: float = 100.0,
+             config: str | None = None, log: str | None = None, end: str | None = None,
+             torque_off_at_end: bool = False, out: TextIO | None = None,
+             err: TextIO | None = None) -> int:
+    """Stream a `styler.playback.Prepared` to the servos, printing a header, the live
+    progress (on a terminal), warnings and the final state; returns the exit status.
+    InputError (bad configuration or port) propagates for the caller to print (exit 2)."""
+    out = out or sys.stdout
+    err = err or sys.stderr
+    from styler.check import format_report
+
+    if prepared.playable is None:
+        print(format_report(prepared.report), file=out)
+        print(f"refused: {prepared.emotion} at intensity {prepared.intensity:g} failed the "
+              "physics check; nothing was sent (try --fix, a lower --intensity, or see the "
+              "violations above)", file=out)
+        return 1
+    motion = prepared.playable
+    name = motion.metadata.get("name") or "gesture"
+    print(f"{prepared.emotion} {name}: {motion.duration:.2f} s, checked feasible; streaming at "
+          f"{rate:g} Hz to {port or load_config(config).bus.port}", file=out, flush=True)
+    line = _ProgressLine(out)
+    try:
+        result = play_hw(prepared, port, baud=baud, rate=rate, config_path=config, log=log,
+                         end=end, torque_off_at_end=torque_off_at_end, progress=line)
+    except Refused as e:
+        line.clear()
+        print(f"refused: {e.message}", file=out)
+        return 1
+    except BusError as e:
+        line.clear()
+        print(f"styler: bus: {e.message}", file=err)
+        return 1
+    line.clear()
+    for warning in result.warnings:
+        print(f"styler: warning: {warning}", file=err)
+    print(format_result(result), file=out, flush=True)
+    return result.exit_status
+
+
+def run_scan(port: str, baud: int | None = None, config: str | None = None,
+             ids: str | None = None, out: TextIO | None = None) -> int:
+    """List the servos answering on a port (against the configuration); 1 if none answered."""
+    from hw.scan import format_scan, scan
+
+    out = out or sys.stdout
+    arm = load_config(config)
+    baud = baud or arm.bus.baud
+    wanted = parse_ids(ids) if ids else None
+    entries = scan(port, baud, wanted, config=arm)
+    print(f"{port} at {baud} bps:", file=out)
+    print(format_scan(entries, arm, wanted), file=out)
+    if not entries:
+        print("(new X-series servos ship at 57600 bps and ID 1: try --baud 57600)", file=out)
+    return 0 if entries else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m hw.cli", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    p = sub.add_parser("play", help="style, check and stream a gesture to the servos")
+    p.add_argument("emotion", metavar="EMOTION", help="emotion, transform file or neutral")
+    p.add_argument("gesture", metavar="GESTURE", help="gesture name or trajectory file")
+    p.add_argument("--intensity", type=float, default=1.0)
+    p.add_argument("--port", default=None, help="serial port (default: the configuration's)")
+    p.add_argument("--baud", type=int, default=None, help="bit/s (default: the configuration's)")
+    p.add_argument("--rate", type=float, default=100.0, help="goal rate, Hz (default 100)")
+    p.add_argument("--config", default=None, help="arm configuration TOML (default hw/arm9.toml)")
+    p.add_argument("--fix", action="store_true", help="repair an infeasible motion")
+    p.add_argument("--log", default=None, help="write one JSON line per cycle to this file")
+    p.add_argument("--torque-off-at-end", action="store_true", help="torque off when done")
+    p.add_argument("--end", choices=("hold", "rest"), default=None,
+                   help="after the last frame: hold it or move to rest (default: config)")
+    servos = sub.add_parser("servos", help="servo utilities")
+    servo_sub = servos.add_subparsers(dest="action", metavar="ACTION", parser_class=_Parser)
+    s = servo_sub.add_parser("scan", help="list the servos that answer on a port")
+    s.add_argument("--port", required=True)
+    s.add_argument("--baud", type=int, default=None)
+    s.add_argument("--config", default=None)
+    s.add_argument("--ids", default=None, help="ping only these IDs, e.g. 1-9 (default: all)")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m hw.cli play ...` / `python -m hw.cli servos scan ...`."""
+    try:
+        args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+        if args.command == "play":
+            from styler.check import CheckLimits
+            from styler.library import Library
+            from styler.playback import prepare
+
+            library = Library()
+            prepared = prepare(library.gesture(args.gesture), library.blend(args.emotion),
+                               args.intensity, fix=args.fix,
+                               limits=CheckLimits(control_rate=args.rate))
+            return run_play(prepared, port=args.port, baud=args.baud, rate=args.rate,
+                            config=args.config, log=args.log, end=args.end,
+                            torque_off_at_end=args.torque_off_at_end)
+        if args.command == "servos" and args.action == "scan":
+            return run_scan(args.port, args.baud, args.config, args.ids)
+        build_parser().print_help()
+        return 2
+    except _ArgumentError as e:
+        print(f"python -m hw.cli: error: {e}", file=sys.stderr)
+        return 2
+    except InputError as e:
+        print(f"styler: error: {e.message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("styler: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

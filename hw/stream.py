@@ -1,0 +1,526 @@
+"""Streaming a checked trajectory to the servos at a fixed rate, under a safety supervisor.
+
+`stream` moves the arm slowly from where it is to the trajectory's first pose (a checked
+min-jerk move), plays the trajectory on absolute deadlines (goal k = trajectory at k/rate, read
+back every cycle), then holds the last pose or makes a second checked move to rest. The
+supervisor ends every fault in the configured safe state (hold position or torque off) within
+the control period in which it is seen, with a one-line reason: a servo that stops answering or
+garbled replies (3 failed reads in a row), a hardware error (alert bit, Hardware Error Status),
+tracking error beyond the limit, Ctrl-C or SIGTERM. The servos' bus watchdog, armed before the
+first goal and fed by the regular traffic, stops them if the host itself dies.
+
+`play_hw` is the entry point for playback: it accepts only a checked, feasible motion.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+
+from hw import units
+from hw.bus import Bus, BusError, decode_hardware_error
+from hw.config import ArmConfig, load_config
+from styler.arm import JOINTS, load_arm
+from styler.check import CheckLimits, Report, check
+from styler.errors import InputError
+from styler.playback import Prepared
+from styler.trajectory import Trajectory
+
+SOFT_START_SPEED = 0.3
+"""Peak joint speed of the soft start and the move to rest, rad/s (well below every servo's)."""
+
+MIN_MOVE = 0.3
+"""Shortest soft start / move to rest, s."""
+
+MIN_JERK_PEAK = 15.0 / 8.0
+"""Peak over mean speed of a min-jerk move: its duration is 15/8 · distance / peak speed."""
+
+FAILED_READS = 3
+"""Consecutive failed read cycles that make a communication fault."""
+
+HEALTH_EVERY = 10
+"""Every this many cycles, also read current, temperature and Hardware Error Status."""
+
+SPIN = 0.0005
+"""Last stretch before a deadline that is busy-waited rather than slept, s."""
+
+EXIT_OK, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
+
+
+class Refused(Exception):
+    """A motion that may not be streamed (not checked, infeasible, or no feasible way to reach
+    it from the present pose). Nothing moved because of it."""
+
+    def __init__(self, message: str, report: Report | None = None):
+        self.message = message
+        self.report = report
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """One control cycle, for a live progress line."""
+
+    phase: str  # "soft_start" | "play" | "rest"
+    t: float  # s into the phase
+    duration: float  # s, the phase's length
+    tracking_error: float  # rad, the largest over the joints this cycle (nan: none read)
+    worst_joint: str
+    cycle: int
+
+
+@dataclass(frozen=True)
+class StreamResult:
+    """How a stream ended. `safe_state` is what the servos were left in: "hold" (torque on,
+    holding position), "torque_off", or "unknown" (the port was lost: the bus watchdog stops
+    them). Jitter is |actual − scheduled| period, s; tracking errors in rad per joint (nan for
+    a joint never read)."""
+
+    completed: bool
+    reason: str
+    safe_state: str
+    cycles: int
+    duration: float
+    rate: float
+    jitter_p50: float
+    jitter_p99: float
+    max_tracking_error: tuple[float, ...]
+    exit_status: int
+    skipped: int = 0  # control slots skipped after overruns (the motion stays on time)
+    clamped: int = 0  # goal values clamped to the joint ranges at the wire
+    final_goal: tuple[int, ...] | None = None  # the last goals written (the hold goals)
+    fault: str | None = None  # kind: no_reply, corrupt, hardware_error, tracking, ...
+    warnings: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict:
+        """JSON-ready values (nan as None)."""
+        doc = asdict(self)
+        doc["max_tracking_error"] = [None if math.isnan(e) else e
+                                     for e in self.max_tracking_error]
+        return doc
+
+
+@dataclass(frozen=True)
+class _Fault:
+    kind: str
+    what: str
+    dead: tuple[int, ...] = ()  # servos that no longer answer
+    exit_status: int = EXIT_FAULT
+
+
+class _Stop(Exception):
+    """Raised inside the loop to end it with a fault."""
+
+    def __init__(self, fault: _Fault):
+        self.fault = fault
+
+
+def slow_move(start: np.ndarray, end: np.ndarray, rate: float,
+              speed: float = SOFT_START_SPEED) -> Trajectory:
+    """A min-jerk move between two poses whose fastest joint peaks at `speed` rad/s, sampled at
+    `rate` Hz (at least MIN_MOVE long)."""
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    distance = float(np.max(np.abs(end - start)))
+    duration = max(MIN_MOVE, MIN_JERK_PEAK * distance / speed)
+    n = max(2, math.ceil(duration * rate) + 1)
+    t = np.linspace(0.0, duration, n)
+    u = t / duration
+    s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
+    return Trajectory(t, start + (end - start) * s[:, None], metadata={"name": "slow move"})
+
+
+def _check_move(move: Trajectory, rate: float, what: str) -> None:
+    report = check(move, limits=CheckLimits(margin=0.0, control_rate=rate))
+    if not report.feasible:
+        v = report.violations[0]
+        raise Refused(f"{what} is not feasible: {v.kind} on {v.joint} ({v.value:.3f} vs "
+                      f"{v.limit:.3f}) at {v.time:.2f} s", report)
+
+
+def _schedule(trajectory: Trajectory, rate: float) -> np.ndarray:
+    """Phase times k/rate, k = 0..⌈duration·rate⌉ (the last one clipped onto the end)."""
+    n = math.ceil(trajectory.duration * rate - 1e-9) + 1
+    return np.minimum(np.arange(n) / rate, trajectory.duration)
+
+
+def _wait_until(deadline: float) -> None:
+    while True:
+        left = deadline - time.perf_counter()
+        if left <= 0:
+            return
+        if left > SPIN:
+            time.sleep(left - SPIN)
+
+
+class _Supervisor:
+    """Turns each cycle's reading into a fault, or None; keeps the last known positions and
+    the largest tracking errors."""
+
+    def __init__(self, bus: Bus, config: ArmConfig, limit: float):
+        self.bus = bus
+        self.config = config
+        self.limit = limit
+        self.failures: list[tuple[str, int | None]] = []
+        self.last = np.zeros(len(config.ids), np.int64)
+        self.max_error = np.full(len(config.ids), np.nan)
+
+    def feed(self, reading, goal: np.ndarray) -> tuple[np.ndarray, _Fault | None]:
+        error = np.where(reading.ok, np.abs(reading.ticks - goal) / units.TICKS_PER_RAD, np.nan)
+        self.last = np.where(reading.ok, reading.ticks, self.last)
+        with np.errstate(invalid="ignore"):
+            self.max_error = np.fmax(self.max_error, error)
+        if reading.failure:
+            self.failures.append((reading.failure, reading.failed_id))
+        else:
+            self.failures.clear()
+        return error, self._fault(reading, error)
+
+    def _fault(self, reading, error: np.ndarray) -> _Fault | None:
+        bus = self.bus
+        if len(self.failures) >= FAILED_READS:
+            kinds = {f for f, _ in self.failures}
+            ids = {i for _, i in self.failures}
+            if kinds == {"silent"} and len(ids) == 1:
+                (servo_id,) = ids
+                return _Fault("no_reply", f"{bus.name(servo_id)} stopped answering",
+                              dead=(servo_id,))
+            return _Fault("corrupt", f"{len(self.failures)} read cycles in a row failed "
+                          "(garbled replies: wiring, termination or noise?)")
+        hardware = reading.hardware_error
+        flagged = [i for k, i in enumerate(self.config.ids)
+                   if reading.alert[k] or (hardware is not None and hardware[k] > 0)]
+        if flagged:
+            bits = bus.hardware_errors(flagged)
+            parts = []
+            for servo_id in flagged:
+                b = bits[servo_id]
+                if b:
+                    parts.append(f"{bus.name(servo_id)} reports a hardware error: "
+                                 f"{', '.join(decode_hardware_error(b))} (0x{b:02X})")
+                else:
+                    parts.append(f"{bus.name(servo_id)} raised its hardware alert")
+            return _Fault("hardware_error", "; ".join(parts))
+        if np.nanmax(error, initial=0.0) > self.limit:
+            k = int(np.nanargmax(error))
+            return _Fault("tracking", f"tracking error {error[k]:.3f} rad on {JOINTS[k]} "
+                          f"(ID {self.config.ids[k]}) exceeds {self.limit:.3f} rad")
+        return None
+
+
+class _Streamer:
+    def __init__(self, bus: Bus, config: ArmConfig, rate: float, log: IO[str] | None,
+                 progress: Callable[[Progress], None] | None, limit: float):
+        self.bus = bus
+        self.config = config
+        self.rate = rate
+        self.dt = 1.0 / rate
+        self.log = log
+        self.progress = progress
+        self.supervisor = _Supervisor(bus, config, limit)
+        self.stop_request: _Fault | None = None
+        self.t0 = 0.0
+        self.slot = 0  # control slots since t0
+        self.cycles = 0
+        self.skipped = 0
+        self.clamped = 0
+        self.starts: list[float] = []
+        self.scheduled: list[float] = []
+        self.goal: np.ndarray | None = None
+        self.phase = "soft_start"  # phase and phase time of the last cycle
+        self.t = 0.0
+
+    def request_stop(self, fault: _Fault) -> None:
+        if self.stop_request is None:
+            self.stop_request = fault
+
+    def run(self, phase: str, trajectory: Trajectory) -> None:
+        """Stream one phase; raises _Stop on a fault."""
+        times = _schedule(trajectory, self.rate)
+        goals = self.config.to_ticks(trajectory.at(trajectory.times[0] + times))
+        n = len(times)
+        k = 0
+        while k < n:
+            deadline = self.t0 + (self.slot + k) * self.dt
+            _wait_until(deadline)
+            start = time.perf_counter()
+            late = int((start - deadline) / self.dt)
+            if late > 0 and k < n - 1:  # overrun: skip slots so the motion stays on time
+                late = min(late, n - 1 - k)
+                k += late
+                self.skipped += late
+                deadline += late * self.dt
+            if self.stop_request is not None:
+                raise _Stop(self.stop_request)
+            self._cycle(phase, float(times[k]), trajectory.duration, goals[k], start, deadline)
+            k += 1
+        self.slot += n
+
+    def _cycle(self, phase: str, t: float, duration: float, goal: np.ndarray, start: float,
+               deadline: float) -> None:
+        bus = self.bus
+        self.phase, self.t = phase, t
+        sent = bus.write_goals(goal)
+        self.goal = sent
+        self.clamped += int(np.count_nonzero(sent != goal))
+        reading = bus.read(health=self.cycles % HEALTH_EVERY == 0)
+        error, fault = self.supervisor.feed(reading, sent)
+        self.starts.append(start)
+        self.scheduled.append(deadline)
+        self.cycles += 1
+        if self.log is not None:
+            line = {"cycle": self.cycles - 1, "phase": phase, "t": round(t, 6),
+                    "wall": round(start - self.t0, 6), "goal": sent.tolist(),
+                    "present": [int(v) if ok else None
+                                for v, ok in zip(reading.ticks, reading.ok, strict=True)],
+                    "error": [None if math.isnan(e) else round(float(e), 5) for e in error],
+                    "comm": reading.comm}
+            if reading.alert.any():
+                line["alert"] = [i for i, a in zip(bus.ids, reading.alert, strict=True) if a]
+            if reading.hardware_error is not None:
+                line["current"] = reading.current.tolist()
+                line["temperature"] = reading.temperature.tolist()
+                line["hardware_error"] = reading.hardware_error.tolist()
+            if fault is not None:
+                line["fault"] = fault.kind
+            self.log.write(json.dumps(line) + "\n")
+            self.log.flush()
+        if fault is not None:
+            raise _Stop(fault)
+        if self.progress is not None:
+            finite = np.nan_to_num(error, nan=-1.0)
+            worst = int(np.argmax(finite))
+            self.progress(Progress(phase, t, duration, float(np.nanmax(error, initial=np.nan)),
+                                   JOINTS[worst], self.cycles))
+
+    def timing(self) -> tuple[float, float, float, float]:
+        """(wall duration, achieved rate, jitter p50, jitter p99)."""
+        starts = np.array(self.starts)
+        if len(starts) < 2:
+            return 0.0, 0.0, 0.0, 0.0
+        span = float(starts[-1] - starts[0])
+        jitter = np.abs(np.diff(starts) - np.diff(np.array(self.scheduled)))
+        return (span, (len(starts) - 1) / span if span > 0 else 0.0,
+                float(np.percentile(jitter, 50)), float(np.percentile(jitter, 99)))
+
+
+def _names(bus: Bus, ids) -> str:
+    return ", ".join(bus.name(i) for i in ids)
+
+
+def _state_message(bus: Bus, config: ArmConfig, state: str, dead: tuple[int, ...],
+                   unconfirmed: tuple[int, ...], limp: tuple[int, ...]) -> str:
+    watchdog = config.safety.watchdog
+    others = "the other servos" if dead or limp else "all servos"
+    if state == "hold":
+        text = f"{others} holding position"
+    elif state == "torque_off":
+        text = f"torque off on {others}"
+        if unconfirmed:
+            text += f" (not confirmed for {_names(bus, unconfirmed)})"
+    else:
+        return ("the port is lost; " + (f"the servos' bus watchdog stops them within "
+                                        f"{watchdog * 20} ms" if watchdog else
+                                        "the servos keep their last goal (watchdog off)"))
+    if limp:
+        text += f"; {_names(bus, limp)}: torque off by its own shutdown"
+    if dead:
+        text += (f"; {_names(bus, dead)} cannot be commanded: "
+                 + (f"its bus watchdog stops it within {watchdog * 20} ms" if watchdog else
+                    "it keeps its last goal (watchdog off)"))
+    return text
+
+
+def _when(phase: str, t: float, durations: dict[str, float]) -> str:
+    if phase == "play":
+        return f"at t={t:.2f} s of {durations['play']:.2f} s"
+    what = "the soft start" if phase == "soft_start" else "the move to rest"
+    return f"during {what} (t={t:.2f} s of {durations[phase]:.2f} s)"
+
+
+def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float = 100.0,
+           log: str | Path | IO[str] | None = None,
+           progress: Callable[[Progress], None] | None = None,
+           soft_start_speed: float = SOFT_START_SPEED, end: str | None = None,
+           torque_off_at_end: bool = False,
+           tracking_error_limit: float | None = None) -> StreamResult:
+    """Stream a trajectory to a set-up bus (see the module docstring); `end` and the tracking
+    limit default to the configuration's. The trajectory itself is not checked here: use
+    `play_hw`, which streams only checked motions. Raises Refused when the soft start or the
+    move to rest is infeasible (nothing moved; the servos hold the present pose)."""
+    if not bus.ready:
+        raise RuntimeError("the bus is not set up (use `with Bus(config, port) as bus:`)")
+    if not rate > 0 or not math.isfinite(rate):
+        raise InputError(f"must be a positive number of Hz, got {rate:g}", field="rate")
+    end = end or config.playback.end
+    if end not in ("hold", "rest"):
+        raise InputError(f"must be hold or rest, got {end!r}", field="end")
+    limit = tracking_error_limit or config.safety.tracking_error_limit
+    safe_state = config.safety.safe_state
+
+    first = trajectory.at(trajectory.times[:1])[0]
+    last = trajectory.at(trajectory.times[-1:])[0]
+    moves = {}
+    try:
+        if end == "rest":
+            moves["rest"] = slow_move(last, load_arm().rest_pose(), rate, soft_start_speed)
+            _check_move(moves["rest"], rate, "the move to rest")
+        present = config.to_radians(bus.read_positions())
+        moves["soft_start"] = slow_move(present, first, rate, soft_start_speed)
+        _check_move(moves["soft_start"], rate, "the soft start from the present pose")
+    except Refused as e:
+        state = bus.safe_stop()
+        raise Refused(f"{e.message}; nothing moved; "
+                      f"{_state_message(bus, config, state, (), (), ())}", e.report) from None
+
+    durations = {"play": trajectory.duration, **{k: m.duration for k, m in moves.items()}}
+    own_log = isinstance(log, str | Path)
+    out = open(log, "w", encoding="utf-8") if own_log else log  # noqa: SIM115
+    streamer = _Streamer(bus, config, rate, out, progress, limit)
+    previous = _install_signals(streamer)
+    fault: _Fault | None = None
+    completed = False
+    state = safe_state
+    unconfirmed: tuple[int, ...] = ()
+    limp: tuple[int, ...] = ()
+    final_goal = None
+    try:
+        bus.arm_watchdog()
+        streamer.t0 = time.perf_counter()
+        try:
+            for phase, motion in (("soft_start", moves["soft_start"]), ("play", trajectory),
+                                  *((("rest", moves["rest"]),) if end == "rest" else ())):
+                streamer.phase, streamer.t = phase, 0.0
+                streamer.run(phase, motion)
+            completed = True
+        except _Stop as stop:
+            fault = stop.fault
+        except KeyboardInterrupt:
+            fault = _Fault("interrupted", "interrupted (Ctrl-C)", exit_status=EXIT_INTERRUPTED)
+        except BusError as e:
+            fault = _Fault(e.kind, e.message)
+        if fault is not None:
+            try:
+                if fault.kind == "hardware_error" or fault.kind == "tracking":
+                    limp = _limp(bus, fault.dead)
+                if safe_state == "torque_off":
+                    unconfirmed = bus.torque_off(exclude=fault.dead)
+                else:
+                    final_goal = bus.hold(exclude=fault.dead, last=streamer.supervisor.last)
+            except KeyboardInterrupt:
+                state = "unknown"
+            except BusError:
+                state = "unknown"
+        elif torque_off_at_end:
+            unconfirmed = bus.torque_off()
+            state = "torque_off"
+        else:
+            state = "hold"
+            final_goal = streamer.goal
+    except OSError as e:  # serial.SerialException: the adapter is gone
+        fault = _Fault("port", f"serial port lost ({e})")
+        state = "unknown"
+    finally:
+        _restore_signals(previous)
+
+    duration, achieved, p50, p99 = streamer.timing()
+    state_text = _state_message(bus, config, state, fault.dead if fault else (), unconfirmed,
+                                limp)
+    if fault is None:
+        ending = {"hold": "holding the last pose", "rest": "holding the rest pose"}[end]
+        if torque_off_at_end:
+            ending = f"then {state_text}"
+        reason = f"completed: {trajectory.duration:.2f} s played; {ending}"
+    else:
+        when = _when(streamer.phase, streamer.t, durations)
+        reason = f"stopped: {fault.what} {when}; {state_text}"
+    result = StreamResult(
+        completed=completed and fault is None, reason=reason, safe_state=state,
+        cycles=streamer.cycles, duration=duration, rate=achieved, jitter_p50=p50,
+        jitter_p99=p99, max_tracking_error=tuple(float(e) for e in streamer.supervisor.max_error),
+        exit_status=EXIT_OK if fault is None else fault.exit_status, skipped=streamer.skipped,
+        clamped=streamer.clamped,
+        final_goal=None if final_goal is None else tuple(int(v) for v in final_goal),
+        fault=None if fault is None else fault.kind, warnings=tuple(bus.warnings))
+    if out is not None:
+        out.write(json.dumps({"summary": result.to_dict()}) + "\n")
+        out.flush()
+        if own_log:
+            out.close()
+    return result
+
+
+def _limp(bus: Bus, dead: tuple[int, ...]) -> tuple[int, ...]:
+    """Servos whose torque is off although we did not turn it off (their own shutdown)."""
+    states = bus.torque_enabled([i for i in bus.ids if i not in dead])
+    return tuple(i for i, on in states.items() if on is False)
+
+
+def _install_signals(streamer: _Streamer):
+    """SIGINT/SIGTERM ask the loop to stop at the next cycle (a second SIGINT raises)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def on_signal(signum, frame):
+        if signum == signal.SIGTERM:
+            streamer.request_stop(_Fault("terminated", "terminated (SIGTERM)",
+                                         exit_status=EXIT_TERMINATED))
+        else:
+            streamer.request_stop(_Fault("interrupted", "interrupted (Ctrl-C)",
+                                         exit_status=EXIT_INTERRUPTED))
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    return {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_signals(previous) -> None:
+    if previous:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def checked_trajectory(motion: Prepared | Trajectory, rate: float) -> Trajectory:
+    """The trajectory to stream, or Refused: a Prepared must have a playable (checked, feasible)
+    trajectory, checked at this control rate; a plain Trajectory is checked here."""
+    if isinstance(motion, Prepared):
+        playable = motion.playable
+        if playable is None:
+            raise Refused(f"{motion.emotion} at intensity {motion.intensity:g} failed the "
+                          "physics check; nothing was sent (try --fix or a lower intensity)",
+                          motion.report)
+        report = motion.report
+        if report.control_rate is None or abs(report.control_rate - rate) < 1e-9:
+            return playable
+        motion = playable  # checked at another goal rate: check again at this one
+    if not isinstance(motion, Trajectory):
+        raise TypeError(f"expected a Prepared or a Trajectory, got {type(motion).__name__}")
+    report = check(motion, limits=CheckLimits(control_rate=rate))
+    if not report.feasible:
+        v = report.violations[0]
+        raise Refused(f"the motion failed the physics check ({len(report.violations)} "
+                      f"violation(s), first: {v.kind} on {v.joint} at {v.time:.2f} s); nothing "
+                      "was sent", report)
+    return motion
+
+
+def play_hw(motion: Prepared | Trajectory, port: str | None = None, *, baud: int | None = None,
+            rate: float = 100.0, config_path: str | Path | None = None,
+            log: str | Path | None = None, end: str | None = None,
+            torque_off_at_end: bool = False,
+            progress: Callable[[Progress], None] | None = None) -> StreamResult:
+    """Check (or take the check of) a motion, open and set up the bus, stream it. Raises
+    Refused before touching the bus when the motion is not feasible, BusError when the servos
+    are not as configured, InputError for a bad configuration or port."""
+    config = load_config(config_path)
+    trajectory = checked_trajectory(motion, rate)
+    with Bus(config, port, baud) as bus:
+        return stream(trajectory, bus, config, rate=rate, log=log, progress=progress, end=end,
+                      torque_off_at_end=torque_off_at_end)
