@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import select
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +71,8 @@ READ_TRIES = 5
 """Attempts of the full reads outside the control loop (soft start pose, safe-state checks)."""
 QUIET = 0.001
 """Seconds without a byte after which the line counts as drained."""
+READ_WAIT = 0.001
+"""Longest wait for a byte in one read call, s (the SDK then checks its packet timeout)."""
 
 
 class BusError(Exception):
@@ -116,8 +119,10 @@ def latency_warning(port: str, latency: float | None) -> str | None:
 
 
 class _Port(PortHandler):
-    """dynamixel-sdk's port with the packet timeout computed from the adapter's real latency
-    (the SDK hard-codes 16 ms), so a silent servo is noticed within a control period or two."""
+    """dynamixel-sdk's port with two changes: the packet timeout comes from the adapter's real
+    latency (the SDK hard-codes 16 ms), so a silent servo is noticed within a control period or
+    two; and a read with nothing to read waits in select() instead of spinning, so waiting for
+    a reply does not take the CPU from whatever produces it (the fake bus, the USB driver)."""
 
     def __init__(self, path: str, latency_ms: float):
         super().__init__(path)
@@ -126,6 +131,13 @@ class _Port(PortHandler):
     def setPacketTimeout(self, packet_length):  # the SDK's name
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + 2.0
+
+    def readPort(self, length):  # the SDK's name
+        data = self.ser.read(length)
+        if not data:
+            select.select([self.ser.fileno()], [], [], READ_WAIT)
+            data = self.ser.read(length)
+        return data
 
 
 @dataclass(frozen=True)
@@ -439,15 +451,21 @@ class Bus:
 
     def hold(self, exclude: tuple[int, ...] = (), last: np.ndarray | None = None) -> np.ndarray:
         """Goal = present position for every servo not excluded (fresh read; `last` known
-        positions for servos that do not answer it); returns the goals written (9,)."""
+        positions for servos that do not answer it); returns the present positions used (9,).
+
+        A servo found outside its joint range gets no goal (it keeps the one it has): clamping
+        its present position into the range would move it, which holding must not do."""
         reading = self.read(exclude=exclude)
         ticks = reading.ticks.copy()
         known = reading.ok.copy()
         if last is not None:
             ticks[~known] = np.asarray(last)[~known]
             known[:] = True
-        ids = tuple(i for k, i in enumerate(self.ids) if known[k] and i not in exclude)
-        return self.write_goals(ticks, ids)
+        inside = (ticks >= self.lo) & (ticks <= self.hi)
+        ids = tuple(i for k, i in enumerate(self.ids)
+                    if known[k] and inside[k] and i not in exclude)
+        self.write_goals(ticks, ids)
+        return ticks
 
     def torque_off(self, exclude: tuple[int, ...] = (), tries: int = 3) -> tuple[int, ...]:
         """Torque off on every servo not excluded; returns the IDs where it is not confirmed."""

@@ -97,7 +97,7 @@ class StreamResult:
     exit_status: int
     skipped: int = 0  # control slots skipped after overruns (the motion stays on time)
     clamped: int = 0  # goal values clamped to the joint ranges at the wire
-    final_goal: tuple[int, ...] | None = None  # the last goals written (the hold goals)
+    final_goal: tuple[int, ...] | None = None  # goals left in force (hold: present positions)
     fault: str | None = None  # kind: no_reply, corrupt, hardware_error, tracking, ...
     warnings: tuple[str, ...] = ()
 
@@ -298,8 +298,8 @@ class _Streamer:
         if self.progress is not None:
             finite = np.nan_to_num(error, nan=-1.0)
             worst = int(np.argmax(finite))
-            self.progress(Progress(phase, t, duration, float(np.nanmax(error, initial=np.nan)),
-                                   JOINTS[worst], self.cycles))
+            largest = float(finite[worst]) if finite[worst] >= 0 else math.nan
+            self.progress(Progress(phase, t, duration, largest, JOINTS[worst], self.cycles))
 
     def timing(self) -> tuple[float, float, float, float]:
         """(wall duration, achieved rate, jitter p50, jitter p99)."""

@@ -14,7 +14,7 @@
     shoulder_flex  + raises the arm forward               (XM540-W270)
     shoulder_abd   + raises the arm out to the side       (XM540-W270)
     shoulder_rot   + rotates the upper arm inward         (XM430-W350)
-    elbow_flex     + bends the elbow                      (XM430-W350)
+    elbow_flex     + bends the elbow                      (XM540-W150)
     wrist_pron     + pronates (palm turns backward/down)  (XL430-W250)
     wrist_flex     + flexes the wrist toward the palm     (XL430-W250)
     wrist_dev      + radial deviation (toward the thumb)  (XC330-T288)
@@ -39,6 +39,10 @@
     <default class="XM540-W270">
       <joint armature="0.09" damping="3.374" frictionloss="0.03"/>
       <position kp="48.82" forcerange="-10.6 10.6" inheritrange="1"/>
+    </default>
+    <default class="XM540-W150">
+      <joint armature="0.028" damping="1.3153" frictionloss="0.03"/>
+      <position kp="33.61" forcerange="-7.3 7.3" inheritrange="1"/>
     </default>
     <default class="XM430-W350">
       <joint armature="0.045" damping="0.8512" frictionloss="0.03"/>
@@ -100,11 +104,11 @@
             <inertial pos="0 0 -0.02" mass="0.05" diaginertia="2e-5 2e-5 2e-5"/>
             <body name="upper_arm">
               <joint name="shoulder_rot" class="XM430-W350" axis="0 0 1" range="-1.75 1.5"/>
-              <inertial pos="0 0 -0.11" mass="0.34" diaginertia="0.0019 0.0019 0.0002"/>
+              <inertial pos="0 0 -0.128" mass="0.423" diaginertia="0.0024 0.0024 0.0003"/>
               <geom name="upper_arm" type="capsule" fromto="0 0 -0.04 0 0 -0.19" size="0.032"/>
-              <geom class="servo" type="box" pos="0 0 -0.2" size="0.018 0.024 0.028"/>
+              <geom class="servo" type="box" pos="0 0 -0.2" size="0.024 0.03 0.034"/>
               <body name="forearm" pos="0 0 -0.22">
-                <joint name="elbow_flex" class="XM430-W350" axis="0 -1 0" range="0 2.6"/>
+                <joint name="elbow_flex" class="XM540-W150" axis="0 -1 0" range="0 2.6"/>
                 <inertial pos="0 0 -0.03" mass="0.12" diaginertia="1.2e-4 1.2e-4 4e-5"/>
                 <body name="forearm_distal">
                   <joint name="wrist_pron" class="XL430-W250" axis="0 0 1" range="-1.3 1.3"/>
@@ -144,7 +148,7 @@
     <position name="shoulder_flex" joint="shoulder_flex" class="XM540-W270"/>
     <position name="shoulder_abd" joint="shoulder_abd" class="XM540-W270"/>
     <position name="shoulder_rot" joint="shoulder_rot" class="XM430-W350"/>
-    <position name="elbow_flex" joint="elbow_flex" class="XM430-W350"/>
+    <position name="elbow_flex" joint="elbow_flex" class="XM540-W150"/>
     <position name="wrist_pron" joint="wrist_pron" class="XL430-W250"/>
     <position name="wrist_flex" joint="wrist_flex" class="XL430-W250"/>
     <position name="wrist_dev" joint="wrist_dev" class="XC330-T288"/>

@@ -9,6 +9,12 @@ Applying a ratio r = d_E/d_N to a new motion: θ_gen = chord + r·(θ − chord)
 chord through the *new* motion's own period endpoints, so every period keeps its start and end
 pose and the styled motion stays continuous. Blends and intensity multiply ratios as powers:
 r = Π_e r_e^w_e (intensity 0 gives 1, never a negative ratio).
+
+One decision beyond the paper: straight chords meet at a corner at every period boundary, so
+chord + r·(θ − chord) jumps in velocity there by (1 − r) times the change of chord slope (a
+kink the servos feel as a torque spike). The chord used here is the monotone cubic (PCHIP)
+through the period endpoints: the straight chord itself for a single period, the same
+endpoints always, and smooth across boundaries. Learning measures d from the same curve.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from scipy.interpolate import PchipInterpolator
 
 from styler.arm import CATEGORIES, CATEGORY_INDEX
 
@@ -28,12 +35,11 @@ still neutral take than about the emotion."""
 
 
 def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-    """Per frame, the chord of its basic period: the straight line between period endpoints."""
-    period = np.clip(np.searchsorted(bounds, np.arange(len(times)), side="right") - 1,
-                     0, len(bounds) - 2)
-    a, b = bounds[period], bounds[period + 1]
-    t = (times - times[a]) / (times[b] - times[a])
-    return positions[a] * (1 - t)[:, None] + positions[b] * t[:, None]
+    """Per frame, the chord of its basic period through the period endpoints (see above)."""
+    if len(bounds) == 2:
+        t = (times - times[0]) / (times[-1] - times[0])
+        return positions[0] * (1 - t)[:, None] + positions[-1] * t[:, None]
+    return PchipInterpolator(times[bounds], positions[bounds], axis=0)(times)
 
 
 def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:

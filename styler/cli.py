@@ -7,7 +7,6 @@ unless --debug), 130 after Ctrl-C.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import sys
 from collections.abc import Callable, Sequence
@@ -25,6 +24,7 @@ EXAMPLES = {
     "play": "styler play angry knock --sim",
     "check": "styler check angry knock --json",
     "list": "styler list --json",
+    "build-emotions": "styler build-emotions --data ../shared/data/bandai",
     "fake-bus": "styler fake-bus --ids 1-9 --log wire.jsonl --fault drop=3@2.0",
 }
 
@@ -48,15 +48,11 @@ def _parts(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 # --- commands -----------------------------------------------------------------------------
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
-    from styler.formats import read_trajectory, write_transform
+    from styler.formats import read_trajectory, sha256_file, write_transform
     from styler.periods import Segmentation
     from styler.transform import LearnSettings, Provenance, Source, learn
 
@@ -66,7 +62,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
         neutral = neutral.replace(boundaries=args.boundaries_neutral)
     if args.boundaries_emotional is not None:
         emotional = emotional.replace(boundaries=args.boundaries_emotional)
-    sources = tuple(Source(role, Path(p).name, _sha256(Path(p)))
+    sources = tuple(Source(role, Path(p).name, sha256_file(p))
                     for role, p in (("neutral", args.neutral), ("emotional", args.emotional)))
     settings = LearnSettings(Segmentation(mode=args.segment), args.amplitude_source)
     name = args.name or Path(args.output).stem
@@ -251,6 +247,14 @@ def cmd_play(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_build_emotions(args: argparse.Namespace) -> int:
+    from styler.library import build_emotions
+
+    for path in build_emotions(Path(args.data), Path(args.output) if args.output else None):
+        print(f"{path}: written")
+    return 0
+
+
 def cmd_fake_bus(args: argparse.Namespace) -> int:
     from hw.fake.server import main as fake_bus
 
@@ -340,6 +344,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated joints to plot")
     p.add_argument("--torque", action="store_true",
                    help="add required torque vs the servo's band per joint")
+
+    p = command("build-emotions", "learn every shipped emotion from the dataset folder "
+                "(trajectories/emotions/recipes.json)", cmd_build_emotions)
+    p.add_argument("--data", required=True, help="the Bandai Namco dataset folder")
+    p.add_argument("-o", "--output", help="folder to write (default: the built-in emotions)")
 
     p = command("list", "list the gestures and emotions in the library", cmd_list)
     p.add_argument("--json", action="store_true", help="machine-readable output")

@@ -13,6 +13,7 @@ The extension picks the format (.json, .csv; .bvh is read through styler.mocap).
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -54,6 +55,11 @@ def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str)
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes (provenance of learned transforms)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _read_json(path: Path, expected: str) -> dict[str, Any]:

@@ -97,6 +97,22 @@ SERVOS: dict[str, Servo] = {
             ),
         ),
         Servo(
+            name="XM540-W150",
+            model_number=1130,
+            voltage=12.0,
+            stall_torque=7.3,
+            no_load_speed_rpm=53.0,
+            gear_ratio=152.3,
+            mass=0.165,
+            armature=0.028,
+            position_p_gain=800,
+            sources=(
+                ("model_number, position_p_gain, current_unit, stall_torque, "
+                 "no_load_speed_rpm, gear_ratio, mass", EMANUAL + " (not in shared/docs)"),
+                ("armature", "estimate: the XM540-W270 value scaled by the gear ratio squared"),
+            ),
+        ),
+        Servo(
             name="XM430-W350",
             model_number=1020,
             voltage=12.0,

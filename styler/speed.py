@@ -46,6 +46,14 @@ MIN_PATH = 1e-4
 TEMPLATE_SMOOTHING = 2.0
 """Gaussian sigma, in bins, applied to a template's log-density (capture noise)."""
 
+TAPER = 0.15
+"""Share of the path at each end of a period over which the density ratio is faded in.
+
+A template's density near ŝ = 0 and 1 depends mostly on where the capture's speed minimum
+happened to fall; applied there it makes a period start or stop with a jerk. Fading the ratio
+in keeps the new motion's own timing at both ends of each period (as the amplitude transform
+keeps its endpoints) and the emotional timing in between."""
+
 SpeedMode = Literal["ratio", "replace"]
 
 
@@ -138,6 +146,8 @@ def stretch(
     `own_density` is the new motion's ρ̂_o on the same intervals (used by "replace").
     """
     log_f = np.zeros_like(s_mid)
+    edge = np.clip(np.minimum(s_mid, 1.0 - s_mid) / TAPER, 0.0, 1.0)
+    fade = edge**2 * (3 - 2 * edge)
     for t in terms:
         if not (t.neutral.moving and t.emotional.moving):
             continue
@@ -145,7 +155,7 @@ def stretch(
         base = t.neutral.density(s_mid) if mode == "ratio" else own_density
         ratio = np.clip(target / np.maximum(base, 1e-12), 1 / RATIO_CAP, RATIO_CAP)
         log_f += t.weight * np.log(ratio)
-    return np.exp(log_f)
+    return np.exp(log_f * fade)
 
 
 def warp_period(
@@ -164,8 +174,15 @@ def retime(
     bounds: np.ndarray,
     terms: Sequence[SpeedTerm],
     mode: SpeedMode = "ratio",
+    smoothing: float = 0.0,
 ) -> np.ndarray:
-    """New time (from 0) of every input frame, all basic periods at once (vectorised)."""
+    """New time (from 0) of every input frame, all basic periods at once (vectorised).
+
+    `smoothing` (s) low-passes the log of the local stretch across the whole motion, period
+    boundaries included, then rescales to the intended total duration: each period warped on
+    its own stretches time differently on either side of a boundary, which jerks the motion
+    (unbounded acceleration where the two stretches differ). Smoothing keeps the warp monotone.
+    """
     dt = np.diff(times)
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     starts = bounds[:-1]
@@ -183,7 +200,12 @@ def retime(
     factor[total[period] <= MIN_PATH] = 1.0
     stretched = dt * factor
     scale = duration * duration_factor(terms) / np.add.reduceat(stretched, starts)
-    return np.concatenate(([0.0], np.cumsum(stretched * scale[period])))
+    new_dt = stretched * scale[period]
+    if smoothing > 0 and len(dt) > 2:
+        sigma = smoothing / float(np.median(dt))
+        gain = np.exp(gaussian_filter1d(np.log(new_dt / dt), sigma, mode="nearest"))
+        new_dt = dt * gain * (new_dt.sum() / (dt * gain).sum())
+    return np.concatenate(([0.0], np.cumsum(new_dt)))
 
 
 def correspondence(
@@ -193,14 +215,16 @@ def correspondence(
     terms: Sequence[SpeedTerm],
     mode: SpeedMode = "ratio",
     rate: float | None = None,
+    smoothing: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The correspondence table of a whole motion.
 
     Returns (output times from 0 at `rate` Hz, the input time each output frame reads from,
-    the new time of every input frame). Period boundaries map onto each other.
+    the new time of every input frame). Period boundaries map onto each other (exactly when
+    `smoothing` is 0, approximately otherwise; see `retime`).
     """
     rate = rate or float(1.0 / np.median(np.diff(times)))
-    new_times = retime(times, path, bounds, terms, mode)
+    new_times = retime(times, path, bounds, terms, mode, smoothing)
     n_out = max(2, round(new_times[-1] * rate) + 1)
     out_times = np.linspace(0.0, new_times[-1], n_out)
     source = np.interp(out_times, new_times, times)

@@ -23,9 +23,19 @@ from styler import amplitude, speed
 from styler.alignment import align, map_time
 from styler.arm import CATEGORIES, Arm, load_arm
 from styler.errors import InputError
-from styler.periods import Segmentation, longest, segment, wrist_path
+from styler.periods import (
+    Segmentation,
+    characteristic_time,
+    longest,
+    segment,
+    wrist_path,
+    wrist_speed,
+)
 from styler.speed import SpeedMode, SpeedTemplate
 from styler.trajectory import Trajectory
+
+WARP_SMOOTHING = 0.5
+"""Low-pass of the time warp, in characteristic times τc of the motion (see speed.retime)."""
 
 MAX_INTENSITY = 2.0
 """Largest intensity (weight) accepted for one emotion: beyond it extrapolation is unreliable."""
@@ -277,9 +287,10 @@ def style(
         out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
         return out.resample(rate) if rate else out
     terms = [speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w) for t, w in blend.terms]
+    tau_c = characteristic_time(wrist_speed(motion, arm, seg.smoothing, path), motion.times)
     out_times, source, new_times = speed.correspondence(
-        motion.times, path, bounds, terms, speed_mode,
-        rate or motion.rate,
+        motion.times, path, bounds, terms, speed_mode, rate or motion.rate,
+        smoothing=WARP_SMOOTHING * tau_c,
     )
     t0 = float(motion.times[0])
     return Trajectory(

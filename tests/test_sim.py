@@ -51,7 +51,7 @@ def test_servo_sags_by_gravity_over_kp(arm):
     pose[J["elbow_flex"]] = math.pi / 2
     kp, _, _, _ = _servo_numbers(arm, "elbow_flex")
     sag = _elbow_gravity(arm, math.pi / 2) / kp
-    assert sag > 0.02  # large enough to see
+    assert sag > 0.01  # large enough to see
     from_goal = simulate(_hold(pose, 2.0), arm, start=pose)  # starts at the goal and sags
     settled = pose[J["elbow_flex"]] - from_goal.qpos[-1, J["elbow_flex"]]
     # dry friction can hold the joint anywhere within f/kp of the frictionless balance

@@ -89,6 +89,24 @@ def test_ratio_mode_keeps_the_profile_when_the_ratio_is_flat():
     assert np.allclose(new, 2.0 * t, atol=1e-12)  # pure slow-down by T_E/T_N
 
 
+@pytest.fixture()
+def no_taper(monkeypatch):
+    """The pure method: the density ratio applied up to the period ends."""
+    monkeypatch.setattr("styler.speed.TAPER", 1e-9)
+
+
+def test_taper_keeps_the_own_timing_at_period_ends():
+    from styler.speed import TAPER, stretch
+
+    n, e = tmpl(np.ones(BINS), 1.0), tmpl(np.linspace(0.2, 5.0, BINS), 1.0)
+    s = np.array([0.0, TAPER / 2, 0.5, 1 - TAPER / 2, 1.0])
+    f = stretch(s, np.ones(5), [SpeedTerm(n, e, 1.0)])
+    assert f[0] == pytest.approx(1.0) and f[-1] == pytest.approx(1.0)
+    assert f[2] == pytest.approx(e.density(np.array([0.5]))[0])
+    assert 1.0 > f[1] > e.density(np.array([TAPER / 2]))[0]
+
+
+@pytest.mark.usefixtures("no_taper")
 def test_replace_mode_gives_the_template_timing():
     t = np.linspace(0, 1.0, 401)
     path = line_path(t, smoothstep)
@@ -101,6 +119,7 @@ def test_replace_mode_gives_the_template_timing():
     assert np.allclose(s_hat, u_new**2, atol=0.03)
 
 
+@pytest.mark.usefixtures("no_taper")
 def test_ratio_mode_transfers_the_relative_change():
     t = np.linspace(0, 1.0, 401)
     base = line_path(t, smoothstep)

@@ -86,6 +86,13 @@ _MODELS: dict[str, dict] = {
         ranges=dict(current_limit=(0, 2047)),
         modes=(0, 1, 3, 4, 5, 16),
     ),
+    "XM540-W150": dict(
+        defaults=dict(temperature_limit=80, max_voltage_limit=160, min_voltage_limit=95,
+                      current_limit=2047, velocity_limit=230, velocity_i_gain=1920,
+                      velocity_p_gain=100),
+        ranges=dict(current_limit=(0, 2047)),
+        modes=(0, 1, 3, 4, 5, 16),
+    ),
     "XM430-W350": dict(
         defaults=dict(temperature_limit=80, max_voltage_limit=160, min_voltage_limit=95,
                       current_limit=1193, velocity_limit=200, velocity_i_gain=1920,

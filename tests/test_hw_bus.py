@@ -1,0 +1,291 @@
+"""hw.bus against the fake bus in another process: setup, verification errors, reads, clamping.
+
+Also the fake-bus process helper the other hardware test files import.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+dxl = pytest.importorskip("dynamixel_sdk")
+
+from hw.bus import (  # noqa: E402
+    Bus,
+    BusError,
+    adapter_latency,
+    decode_hardware_error,
+    latency_warning,
+)
+from hw.config import default_config, parse_config  # noqa: E402
+from styler.arm import JOINTS, load_arm  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+TORQUE, WATCHDOG, GOAL, PRESENT, HARDWARE_ERROR = 64, 98, 116, 132, 70
+TICKS_PER_RAD = 4096 / (2 * math.pi)
+
+
+def env() -> dict[str, str]:
+    path = os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")]))
+    return {**os.environ, "PYTHONPATH": path}
+
+
+def ticks(q) -> np.ndarray:
+    """Position register values of joint angles for the default map (direction +1, offset 0),
+    computed here rather than by hw.units."""
+    return 2048 + np.round(np.asarray(q) * TICKS_PER_RAD).astype(int)
+
+
+def limit_ticks() -> tuple[np.ndarray, np.ndarray]:
+    arm = load_arm()
+    return ticks(arm.lower), ticks(arm.upper)
+
+
+class FakeServos:
+    """`python -m hw.fake` in another process, with a wire log; plus an SDK port to inspect the
+    emulated servos once the code under test has let go of the bus."""
+
+    def __init__(self, tmp: Path, *args: str):
+        self.wire_log = tmp / f"wire{time.monotonic_ns()}.jsonl"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "hw.fake", "--log", str(self.wire_log), *args], cwd=REPO,
+            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.path = self.proc.stdout.readline().strip()
+        assert self.path.startswith("/dev/"), self.proc.stderr.read()
+        self.port = None
+
+    def sdk(self):
+        if self.port is None:
+            self.port = dxl.PortHandler(self.path)
+            assert self.port.openPort()
+            self.ph = dxl.PacketHandler(2.0)
+        return self.port, self.ph
+
+    def read(self, servo_id: int, address: int, size: int, tries: int = 20) -> int | None:
+        """A register through the SDK (retried: some tests corrupt replies); None if silent."""
+        port, ph = self.sdk()
+        timeouts = 0
+        for _ in range(tries):
+            data, result, _ = ph.readTxRx(port, servo_id, address, size)
+            if result == dxl.COMM_SUCCESS and len(data) == size:
+                value = int.from_bytes(bytes(data), "little")
+                return value - (1 << 8 * size) if size == 4 and value >= 1 << 31 else value
+            timeouts += result == dxl.COMM_RX_TIMEOUT
+            if timeouts == 3:
+                return None
+        raise AssertionError(f"no clean reply from ID {servo_id}")
+
+    def registers(self, address: int, size: int, ids=range(1, 10)) -> dict[int, int | None]:
+        return {i: self.read(i, address, size) for i in ids}
+
+    def settled_positions(self, ids=range(1, 10)) -> tuple[dict, dict]:
+        """Present positions twice, 0.3 s apart, once the arm had 0.5 s to settle."""
+        time.sleep(0.5)
+        first = self.registers(PRESENT, 4, ids)
+        time.sleep(0.3)
+        return first, self.registers(PRESENT, 4, ids)
+
+    def barrier(self) -> None:
+        """Wait until every packet sent so far is in the wire log: the fake logs each packet
+        before answering it, so any reply to a later ping proves it."""
+        port, ph = self.sdk()
+        for servo_id in range(1, 10):
+            _, result, _ = ph.ping(port, servo_id)
+            if result != dxl.COMM_RX_TIMEOUT:
+                return
+
+    def wire(self) -> list[dict]:
+        """The wire log of everything sent so far."""
+        self.barrier()
+        return [json.loads(line) for line in self.wire_log.read_text().splitlines()]
+
+    def goal_writes(self) -> list[dict[int, int]]:
+        """Every goal-position write on the wire, in order, as {id: ticks}."""
+        out = []
+        for e in self.wire():
+            if e["inst"] == "sync_write" and e["addr"] == GOAL:
+                out.append({int(i): v for i, v in e["data"].items()})
+            elif e["inst"] == "write" and e["addr"] == GOAL:
+                out.append({e["id"]: e["value"]})
+        return out
+
+    def stop(self) -> None:
+        if self.port is not None:
+            self.port.closePort()
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.proc.stdout.close()
+        self.proc.stderr.close()
+
+
+def fake_servos(tmp_path: Path):
+    """Fixture body: a starter of fresh fake buses (`fake("--fault", "drop=3@1")`), all stopped
+    at teardown. Each test file wraps it in its own `fake` fixture."""
+    started: list[FakeServos] = []
+
+    def start(*args: str) -> FakeServos:
+        server = FakeServos(tmp_path, *args)
+        started.append(server)
+        return server
+
+    yield start
+    for server in started:
+        server.stop()
+
+
+@pytest.fixture
+def fake(tmp_path):
+    yield from fake_servos(tmp_path)
+
+
+def config_with(tmp_path: Path, **changes) -> object:
+    """The built-in configuration with some `section.key` or `joints.name.key` values changed."""
+    doc = tomllib.loads((REPO / "hw" / "arm9.toml").read_text())
+    for dotted, value in changes.items():
+        *path, key = dotted.split("__")
+        table = doc
+        for part in path:
+            table = table.setdefault(part, {})
+        table[key] = value
+    return parse_config(doc, str(tmp_path / "arm.toml"))
+
+
+# ---- setup --------------------------------------------------------------------------------
+
+
+def test_setup_writes_the_joint_limits_and_modes_and_holds_with_torque_on(fake):
+    bus_process = fake()
+    with Bus(default_config(), bus_process.path) as bus:
+        assert bus.ready
+    lo, hi = limit_ticks()
+    no_load_rpm = [s.no_load_speed_rpm for s in load_arm().servos]
+    for k, servo_id in enumerate(range(1, 10)):
+        assert bus_process.read(servo_id, 52, 4) == lo[k]  # min position limit
+        assert bus_process.read(servo_id, 48, 4) == hi[k]  # max position limit
+        assert bus_process.read(servo_id, 44, 4) == round(no_load_rpm[k] / 0.229)
+        assert bus_process.read(servo_id, 9, 1) == 0  # return delay
+        assert bus_process.read(servo_id, 11, 1) == 3  # position mode
+        assert bus_process.read(servo_id, 112, 4) == 0  # no profile: goals taken as sent
+        assert bus_process.read(servo_id, WATCHDOG, 1) == 0  # armed only when streaming
+        assert bus_process.read(servo_id, TORQUE, 1) == 1
+    # torque on holds where the arm was: goal = present (no goal was sent)
+    assert bus_process.goal_writes() == []
+
+
+def test_model_mismatch_names_the_servo_and_both_models_and_enables_nothing(fake, tmp_path):
+    bus_process = fake()
+    config = config_with(tmp_path, joints__wrist_dev__servo="XL430-W250")
+    with pytest.raises(BusError) as e:
+        Bus(config, bus_process.path).__enter__()
+    assert e.value.kind == "model_mismatch"
+    message = str(e.value)
+    assert "\n" not in message
+    for part in ("ID 9 (wrist_dev)", "1220", "XC330-T288", "XL430-W250", "1060"):
+        assert part in message
+    assert set(bus_process.registers(TORQUE, 1).values()) == {0}
+
+
+def test_missing_servo_is_named_and_nothing_is_enabled(fake):
+    bus_process = fake("--ids", "1-4,6-9")
+    with pytest.raises(BusError) as e:
+        Bus(default_config(), bus_process.path).__enter__()
+    assert e.value.kind == "no_reply"
+    assert e.value.ids == (5,)
+    assert "ID 5 (shoulder_rot)" in str(e.value)
+    torque = bus_process.registers(TORQUE, 1)
+    assert torque[5] is None and {v for i, v in torque.items() if i != 5} == {0}
+
+
+def test_servo_in_hardware_error_is_refused_at_the_next_setup(fake):
+    bus_process = fake("--fault", "overload=4@0")
+    with Bus(default_config(), bus_process.path):
+        time.sleep(0.05)  # the overload strikes once torque is on
+    with pytest.raises(BusError) as e:
+        Bus(default_config(), bus_process.path).__enter__()
+    assert e.value.kind == "hardware_error"
+    assert e.value.bits == {4: 0x20}
+    assert "ID 4 (shoulder_abd)" in str(e.value) and "overload" in str(e.value)
+
+
+def test_all_replies_corrupt_is_a_corrupt_error_before_any_torque(fake):
+    bus_process = fake("--fault", "corrupt=1.0", "--seed", "3")
+    with pytest.raises(BusError) as e:
+        Bus(default_config(), bus_process.path).__enter__()
+    assert e.value.kind == "corrupt"
+    writes = [w for w in bus_process.wire() if w["inst"] == "write" and w["addr"] == TORQUE]
+    assert all(w["value"] == 0 for w in writes)
+
+
+# ---- the loop's transfers -------------------------------------------------------------------
+
+
+def test_goals_are_clamped_to_the_joint_ranges_at_the_wire(fake):
+    bus_process = fake()
+    lo, hi = limit_ticks()
+    elbow, pron = JOINTS.index("elbow_flex"), JOINTS.index("wrist_pron")
+    with Bus(default_config(), bus_process.path) as bus:
+        present = bus.read_positions()
+        wanted = present.copy()
+        wanted[elbow] = lo[elbow] - 50  # straighter than straight
+        wanted[pron] = hi[pron] + 80
+        sent = bus.write_goals(wanted)
+    expected = present.copy()
+    expected[elbow], expected[pron] = lo[elbow], hi[pron]
+    np.testing.assert_array_equal(sent, expected)
+    (on_wire,) = bus_process.goal_writes()
+    assert [on_wire[i] for i in range(1, 10)] == expected.tolist()
+
+
+def test_reads_match_the_servos_and_a_dropped_servo_is_silent_after_its_predecessors(fake):
+    bus_process = fake("--fault", "drop=5@0.3")
+    with Bus(default_config(), bus_process.path) as bus:
+        before = bus.read(health=True)
+        assert before.failure is None and before.ok.all() and not before.alert.any()
+        np.testing.assert_array_equal(before.hardware_error, np.zeros(9))
+        assert set(before.temperature.tolist()) == {30}  # the emulator's constant
+        time.sleep(0.4)
+        after = bus.read()
+        # the fast reply stops at ID 5; the plain retry confirms it and cannot go past it
+        assert after.failure == "silent" and after.failed_id == 5
+        assert after.ok[:4].all() and not after.ok[4]
+    # the servos before the silent one were read correctly
+    for k in range(4):
+        assert abs(bus_process.read(k + 1, PRESENT, 4) - after.ticks[k]) <= 3
+
+
+# ---- adapter latency ------------------------------------------------------------------------
+
+
+def test_latency_timer_above_1_ms_gives_one_line_warning(tmp_path):
+    sysfs = tmp_path / "usb-serial"
+    (sysfs / "ttyUSB7").mkdir(parents=True)
+    (sysfs / "ttyUSB7" / "latency_timer").write_text("16\n")
+    latency = adapter_latency("/dev/ttyUSB7", sysfs)
+    assert latency == 16
+    warning = latency_warning("/dev/ttyUSB7", latency)
+    assert "16 ms" in warning and "ttyUSB7/latency_timer" in warning and "\n" not in warning
+    (sysfs / "ttyUSB7" / "latency_timer").write_text("1\n")
+    assert latency_warning("/dev/ttyUSB7", adapter_latency("/dev/ttyUSB7", sysfs)) is None
+    assert adapter_latency("/dev/ttyUSB8", sysfs) is None
+
+
+def test_hardware_error_bits_are_named_as_in_the_control_table():
+    assert decode_hardware_error(0x20) == ("overload",)
+    assert set(decode_hardware_error(0x01 | 0x04 | 0x08 | 0x10)) == {
+        "input voltage", "overheating", "motor encoder", "electrical shock"}
+    assert decode_hardware_error(0) == ()
