@@ -25,6 +25,7 @@ EXAMPLES = {
     "check": "styler check angry knock --json",
     "list": "styler list --json",
     "build-emotions": "styler build-emotions --data ../shared/data/bandai",
+    "evaluate": "styler evaluate --data ../shared/data/bandai -o docs/validation.md",
     "fake-bus": "styler fake-bus --ids 1-9 --log wire.jsonl --fault drop=3@2.0",
 }
 
@@ -255,6 +256,27 @@ def cmd_build_emotions(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from styler import evaluate
+
+    data = Path(args.data)
+    if not data.is_dir():
+        raise InputError("not a folder", source=str(data), field="--data")
+    kwargs = {"parts": args.parts, "speed_mode": args.speed_mode}
+    cases = evaluate.run(data, style_kwargs=kwargs)
+    if not cases:
+        raise InputError("no neutral/emotional take pairs found (dataset-N_CONTENT_STYLE_TAKE.bvh)",
+                         source=str(data))
+    text = evaluate.table(cases)
+    print(text)
+    if args.output:
+        from styler.formats import write_atomic
+
+        write_atomic(args.output, evaluate.report(cases, kwargs))
+        print(f"{args.output}: written")
+    return 0
+
+
 def cmd_fake_bus(args: argparse.Namespace) -> int:
     from hw.fake.server import main as fake_bus
 
@@ -349,6 +371,14 @@ def build_parser() -> argparse.ArgumentParser:
                 "(trajectories/emotions/recipes.json)", cmd_build_emotions)
     p.add_argument("--data", required=True, help="the Bandai Namco dataset folder")
     p.add_argument("-o", "--output", help="folder to write (default: the built-in emotions)")
+
+    p = command("evaluate", "the paper's experiment on captures, leave-one-content-out",
+                cmd_evaluate)
+    p.add_argument("--data", required=True, help="folder of BVH takes")
+    p.add_argument("-o", "--output", help="write the report as Markdown (e.g. docs/validation.md)")
+    p.add_argument("--parts", type=_parts, default=("speed", "amplitude"),
+                   help="parts to apply: speed,amplitude (default both)")
+    p.add_argument("--speed-mode", choices=("ratio", "replace"), default="ratio")
 
     p = command("list", "list the gestures and emotions in the library", cmd_list)
     p.add_argument("--json", action="store_true", help="machine-readable output")
