@@ -112,9 +112,16 @@ def _chain(model: mujoco.MjModel, site_id: int):
         joints = [j for j in range(model.njnt) if model.jnt_bodyid[j] == body]
         if any(model.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in joints):
             raise ValueError("site_path supports hinge joints only")
-        links.append((model.body_pos[body].copy(), _quat_matrix(model.body_quat[body]),
-                      [(int(model.jnt_qposadr[j]), model.jnt_axis[j].copy(),
-                        model.jnt_pos[j].copy()) for j in joints]))
+        rot = _quat_matrix(model.body_quat[body])
+        hinges = []
+        for j in joints:
+            axis, anchor = model.jnt_axis[j].copy(), model.jnt_pos[j].copy()
+            unit = np.flatnonzero(np.abs(axis) > 1 - 1e-12)
+            coordinate = (int(unit[0]), float(np.sign(axis[unit[0]]))) if len(unit) == 1 else None
+            hinges.append((int(model.jnt_qposadr[j]), axis, anchor if np.any(anchor) else None,
+                           coordinate))
+        links.append((model.body_pos[body].copy(),
+                      None if np.allclose(rot, np.eye(3)) else rot, hinges))
         body = int(model.body_parentid[body])
     links.reverse()
     site_pos = model.site_pos[site_id].copy()
@@ -129,18 +136,18 @@ def _chain(model: mujoco.MjModel, site_id: int):
         n = len(q)
         cols = [np.tile(e, (n, 1)) for e in np.eye(3)]
         pos = np.zeros((n, 3))
-        for body_pos, body_rot, joints in links:
+        sin, cos = np.sin(q)[:, :, None], np.cos(q)[:, :, None]
+        for body_pos, body_rot, hinges in links:
             pos = pos + point(cols, body_pos)
-            if not np.allclose(body_rot, np.eye(3)):
+            if body_rot is not None:
                 cols = apply(cols, body_rot)
-            for adr, axis, anchor in joints:
+            for adr, axis, anchor, coordinate in hinges:
                 before = cols
-                s, c = np.sin(q[:, adr])[:, None], np.cos(q[:, adr])[:, None]
-                axis_index = np.flatnonzero(np.abs(axis) > 1 - 1e-12)
-                if len(axis_index) == 1:
-                    a = int(axis_index[0])
+                s, c = sin[:, adr], cos[:, adr]
+                if coordinate is not None:
+                    a, sign = coordinate
                     b, d = (a + 1) % 3, (a + 2) % 3
-                    s = s * np.sign(axis[a])
+                    s = s * sign
                     cols = list(cols)
                     cols[b], cols[d] = c * before[b] + s * before[d], c * before[d] - s * before[b]
                 else:  # Rodrigues: R·Rot = R + sin·(R K) + (1 − cos)·(R K²)
@@ -148,7 +155,7 @@ def _chain(model: mujoco.MjModel, site_id: int):
                                   [-axis[1], axis[0], 0]])
                     rk, rkk = apply(before, k), apply(before, k @ k)
                     cols = [before[i] + s * rk[i] + (1 - c) * rkk[i] for i in range(3)]
-                if np.any(anchor):
+                if anchor is not None:
                     pos = pos + point(before, anchor) - point(cols, anchor)
         return pos + point(cols, site_pos)
 

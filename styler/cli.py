@@ -173,8 +173,24 @@ def _prepare(args: argparse.Namespace):
     neutral = library.gesture(args.gesture)
     if args.boundaries is not None:
         neutral = neutral.replace(boundaries=args.boundaries)
-    return prepare(neutral, library.blend(args.emotion), args.intensity, fix=args.fix,
-                   limits=_limits(args), parts=args.parts, speed_mode=args.speed_mode)
+    bar = None
+
+    def progress(checks: int) -> None:
+        nonlocal bar
+        if bar is None:
+            from tqdm import tqdm
+
+            bar = tqdm(desc="repairing", unit=" checks", file=sys.stderr, leave=False,
+                       disable=not sys.stderr.isatty())
+        bar.update(1)
+
+    try:
+        return prepare(neutral, library.blend(args.emotion), args.intensity, fix=args.fix,
+                       limits=_limits(args), parts=args.parts, speed_mode=args.speed_mode,
+                       progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def _print_prepared(prepared, as_json: bool) -> None:

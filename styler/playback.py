@@ -6,6 +6,7 @@ Nothing reaches a servo, simulated or real, unless `prepare` returned it with a 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from styler.arm import Arm, load_arm
@@ -59,8 +60,11 @@ def prepare(
     parts: tuple[str, ...] = ("speed", "amplitude"),
     speed_mode: SpeedMode = "ratio",
     arm: Arm | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> Prepared:
-    """Style `neutral`, check it, and with `fix` repair it (slow-down, else lower intensity)."""
+    """Style `neutral`, check it, and with `fix` repair it (slow-down, else lower intensity).
+
+    `progress` is called with the number of repair checks run so far."""
     arm = arm or load_arm()
 
     def styled_at(x: float) -> Trajectory:
@@ -70,7 +74,7 @@ def prepare(
     report = check(styled, arm, limits=limits)
     fixed = None
     if fix and not report.feasible:
-        fixed = repair(styled, styled_at, arm, limits, intensity=intensity)
+        fixed = repair(styled, styled_at, arm, limits, intensity=intensity, progress=progress)
         report = fixed.report if fixed.feasible else report
     name = emotion.name if emotion is not None else "neutral"
     return Prepared(neutral, styled, report, fixed, name, intensity)

@@ -69,6 +69,7 @@ def repair(
     intensity: float = 1.0,
     max_slowdown: float = 4.0,
     tolerance: float = 0.01,
+    progress: Callable[[int], None] | None = None,
 ) -> RepairResult:
     """Make `trajectory` (styled at `intensity`) feasible with as little change as possible.
 
@@ -79,13 +80,14 @@ def repair(
     3. Else, with `style_fn`, the largest intensity in [0, intensity] that passes with some
        k ≤ max_slowdown (bisection to `tolerance`·intensity), then the smallest k for it.
     4. Else not feasible: no trajectory.
+    `progress`, if given, is called with the number of checks run after each check.
     """
     arm = arm or load_arm()
     for name, value, low in (("max_slowdown", max_slowdown, 1.0), ("tolerance", tolerance, 0.0),
                              ("intensity", intensity, 0.0)):
         if not (math.isfinite(value) and value >= low) or (name == "tolerance" and value <= 0):
             raise InputError(f"{value:g} out of range", field=name)
-    search = _Search(arm, limits, max_slowdown, tolerance)
+    search = _Search(arm, limits, max_slowdown, tolerance, progress=progress)
     original = search.check(trajectory)
     asked = intensity if style_fn is not None else None
     if original.feasible:
@@ -149,10 +151,14 @@ class _Search:
     max_slowdown: float
     tolerance: float
     checks: int = 0
+    progress: Callable[[int], None] | None = None
 
     def check(self, trajectory: Trajectory) -> Report:
         self.checks += 1
-        return check(trajectory, self.arm, limits=self.limits)
+        report = check(trajectory, self.arm, limits=self.limits)
+        if self.progress is not None:
+            self.progress(self.checks)
+        return report
 
     def passes(self, trajectory: Trajectory) -> bool:
         """Feasible as it is or slowed down by at most max_slowdown."""

@@ -277,6 +277,7 @@ def style(
     arm = arm or load_arm()
     seg = segmentation or (blend.terms[0][0].settings.segmentation)
     path = wrist_path(motion, arm, seg.smoothing)
+    speed_profile = wrist_speed(motion, arm, seg.smoothing, path)
     bounds = segment(motion, arm, seg, path=path)
     positions = motion.positions
     if "amplitude" in parts:
@@ -287,7 +288,7 @@ def style(
         out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
         return out.resample(rate) if rate else out
     terms = [speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w) for t, w in blend.terms]
-    tau_c = characteristic_time(wrist_speed(motion, arm, seg.smoothing, path), motion.times)
+    tau_c = characteristic_time(speed_profile, motion.times)
     out_times, source, new_times = speed.correspondence(
         motion.times, path, bounds, terms, speed_mode, rate or motion.rate,
         smoothing=WARP_SMOOTHING * tau_c,

@@ -1,0 +1,80 @@
+"""`styler check` and `styler play --sim` end to end, as a new user runs them."""
+
+import json
+import os
+import subprocess
+import sys
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from styler.cli import main
+
+KEYS = {"feasible", "joints", "violations"}
+JOINT_KEYS = {"name", "peak_torque", "torque_limit", "rms_torque", "peak_velocity",
+              "velocity_limit", "min_limit_margin", "tracking_rmse"}
+
+
+def run(argv, capsys):
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:
+        code = e.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_check_json_for_a_shipped_pair(capsys):
+    code, out, _ = run(["check", "angry", "knock", "--json"], capsys)
+    doc = json.loads(out)
+    assert KEYS <= set(doc) and code == (0 if doc["feasible"] else 1)
+    assert [j["name"] for j in doc["joints"]][:2] == ["sternum_flex", "sternum_twist"]
+    for j in doc["joints"]:
+        assert JOINT_KEYS <= set(j)
+        assert j["peak_velocity"] <= j["velocity_limit"] or not doc["feasible"]
+
+
+def test_infeasible_is_exit_1_and_fix_repairs_it(capsys):
+    code, out, _ = run(["check", "angry", "knock", "--intensity", "2", "--json"], capsys)
+    doc = json.loads(out)
+    assert code == 1 and not doc["feasible"] and doc["violations"]
+    assert {"kind", "joint", "time", "value", "limit"} <= set(doc["violations"][0])
+    code, out, _ = run(["check", "angry", "knock", "--intensity", "2", "--json", "--fix"],
+                       capsys)
+    doc = json.loads(out)
+    assert code == 0 and doc["feasible"] and doc["repair"]["slowdown"] > 1.0
+
+
+def test_play_refuses_an_infeasible_motion(capsys):
+    code, out, _ = run(["play", "angry", "knock", "--sim", "--intensity", "2"], capsys)
+    assert code == 1 and "refused" in out and "played in simulation" not in out
+
+
+def test_play_sim_records_a_video(tmp_path, capsys):
+    out_file = tmp_path / "knock.gif"
+    code, out, _ = run(["play", "sad", "knock", "--sim", "--record", out_file, "--ghost",
+                        "--fps", "10"], capsys)
+    assert code == 0 and "played in simulation" in out
+    frames = iio.imread(out_file, index=None)
+    assert len(frames) >= 40  # 10 fps over a sad knock of more than 4 s
+    assert np.std(frames[len(frames) // 2].astype(float)) > 10  # not blank
+
+
+def test_bad_input_for_check_and_play(capsys):
+    for argv, needle in [(["check", "angry", "nope"], "unknown gesture"),
+                         (["check", "furious", "knock"], "unknown emotion"),
+                         (["check", "angry", "knock", "--derate", "3"], "derate"),
+                         (["play", "angry", "knock"], "--sim"),
+                         (["play", "angry", "knock", "--sim", "--record", "x.avi"], "x.avi")]:
+        code, _, err = run(argv, capsys)
+        assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, (argv, err)
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="uses the installed console script")
+def test_main_job_from_the_command_line():
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    p = subprocess.run([sys.executable, "-m", "styler.cli", "play", "angry", "knock", "--sim"],
+                       capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "feasible" in p.stdout and "played in simulation" in p.stdout
