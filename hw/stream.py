@@ -364,6 +364,9 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
     if end not in ("hold", "rest"):
         raise InputError(f"must be hold or rest, got {end!r}", field="end")
     limit = tracking_error_limit or config.safety.tracking_error_limit
+    if not limit > 0:
+        raise InputError(f"must be a positive number of radians, got {limit:g}",
+                         field="tracking_error_limit")
     safe_state = config.safety.safe_state
 
     first = trajectory.at(trajectory.times[:1])[0]
@@ -384,23 +387,60 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
     durations = {"play": trajectory.duration, **{k: m.duration for k, m in moves.items()}}
     own_log = isinstance(log, str | Path)
     out = open(log, "w", encoding="utf-8") if own_log else log  # noqa: SIM115
-    streamer = _Streamer(bus, config, rate, out, progress, limit)
-    previous = _install_signals(streamer)
+    try:
+        streamer = _Streamer(bus, config, rate, out, progress, limit)
+        fault, state, final_goal, unconfirmed, limp = _play(
+            streamer, moves, trajectory, end, torque_off_at_end, safe_state)
+        duration, achieved, p50, p99 = streamer.timing()
+        state_text = _state_message(bus, config, state, fault.dead if fault else (),
+                                    unconfirmed, limp)
+        if fault is None:
+            ending = {"hold": "holding the last pose", "rest": "holding the rest pose"}[end]
+            if torque_off_at_end:
+                ending = ("back at the rest pose, then " if end == "rest" else "then ") + state_text
+            reason = f"completed: {trajectory.duration:.2f} s played; {ending}"
+        else:
+            when = _when(streamer.phase, streamer.t, durations)
+            reason = f"stopped: {fault.what} {when}; {state_text}"
+        errors = tuple(float(e) for e in streamer.supervisor.max_error)
+        result = StreamResult(
+            completed=fault is None, reason=reason, safe_state=state, cycles=streamer.cycles,
+            duration=duration, rate=achieved, jitter_p50=p50, jitter_p99=p99,
+            max_tracking_error=errors,
+            exit_status=EXIT_OK if fault is None else fault.exit_status,
+            skipped=streamer.skipped, clamped=streamer.clamped,
+            final_goal=None if final_goal is None else tuple(int(v) for v in final_goal),
+            fault=None if fault is None else fault.kind, warnings=tuple(bus.warnings))
+        if out is not None:
+            out.write(json.dumps({"summary": result.to_dict()}) + "\n")
+            out.flush()
+        return result
+    finally:
+        if own_log:
+            out.close()
+
+
+def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Trajectory, end: str,
+          torque_off_at_end: bool, safe_state: str):
+    """Arm the watchdog and run the phases; on a fault, the safe state first, then what is
+    worth knowing for the message. Returns (fault, state, final goal, unconfirmed, limp)."""
+    bus = streamer.bus
     fault: _Fault | None = None
-    completed = False
     state = safe_state
+    final_goal = None
     unconfirmed: tuple[int, ...] = ()
     limp: tuple[int, ...] = ()
-    final_goal = None
+    phases = [("soft_start", moves["soft_start"]), ("play", trajectory)]
+    if end == "rest":
+        phases.append(("rest", moves["rest"]))
+    previous = _install_signals(streamer)
     try:
-        bus.arm_watchdog()
-        streamer.t0 = time.perf_counter()
         try:
-            for phase, motion in (("soft_start", moves["soft_start"]), ("play", trajectory),
-                                  *((("rest", moves["rest"]),) if end == "rest" else ())):
+            bus.arm_watchdog()
+            streamer.t0 = time.perf_counter()
+            for phase, motion in phases:
                 streamer.phase, streamer.t = phase, 0.0
                 streamer.run(phase, motion)
-            completed = True
         except _Stop as stop:
             fault = stop.fault
         except KeyboardInterrupt:
@@ -409,15 +449,13 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
             fault = _Fault(e.kind, e.message)
         if fault is not None:
             try:
-                if fault.kind == "hardware_error" or fault.kind == "tracking":
-                    limp = _limp(bus, fault.dead)
                 if safe_state == "torque_off":
                     unconfirmed = bus.torque_off(exclude=fault.dead)
                 else:
                     final_goal = bus.hold(exclude=fault.dead, last=streamer.supervisor.last)
-            except KeyboardInterrupt:
-                state = "unknown"
-            except BusError:
+                    if fault.kind in ("hardware_error", "tracking"):
+                        limp = _limp(bus, fault.dead)
+            except (KeyboardInterrupt, BusError):
                 state = "unknown"
         elif torque_off_at_end:
             unconfirmed = bus.torque_off()
@@ -430,32 +468,7 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
         state = "unknown"
     finally:
         _restore_signals(previous)
-
-    duration, achieved, p50, p99 = streamer.timing()
-    state_text = _state_message(bus, config, state, fault.dead if fault else (), unconfirmed,
-                                limp)
-    if fault is None:
-        ending = {"hold": "holding the last pose", "rest": "holding the rest pose"}[end]
-        if torque_off_at_end:
-            ending = f"then {state_text}"
-        reason = f"completed: {trajectory.duration:.2f} s played; {ending}"
-    else:
-        when = _when(streamer.phase, streamer.t, durations)
-        reason = f"stopped: {fault.what} {when}; {state_text}"
-    result = StreamResult(
-        completed=completed and fault is None, reason=reason, safe_state=state,
-        cycles=streamer.cycles, duration=duration, rate=achieved, jitter_p50=p50,
-        jitter_p99=p99, max_tracking_error=tuple(float(e) for e in streamer.supervisor.max_error),
-        exit_status=EXIT_OK if fault is None else fault.exit_status, skipped=streamer.skipped,
-        clamped=streamer.clamped,
-        final_goal=None if final_goal is None else tuple(int(v) for v in final_goal),
-        fault=None if fault is None else fault.kind, warnings=tuple(bus.warnings))
-    if out is not None:
-        out.write(json.dumps({"summary": result.to_dict()}) + "\n")
-        out.flush()
-        if own_log:
-            out.close()
-    return result
+    return fault, state, final_goal, unconfirmed, limp
 
 
 def _limp(bus: Bus, dead: tuple[int, ...]) -> tuple[int, ...]:

@@ -73,7 +73,13 @@ def test_stuffing_in_a_parameter():
 def test_stuff_round_trip(body):
     stuffed = p.stuff(body)
     assert p.unstuff(stuffed) == body
-    assert hx("FF FF FD") not in stuffed.replace(hx("FF FF FD FD"), b"")
+    i = 0  # read as a receiver does: every FF FF FD in the stream is followed by a stuffed FD
+    while i <= len(stuffed) - 3:
+        if stuffed[i : i + 3] == hx("FF FF FD"):
+            assert stuffed[i + 3 : i + 4] == hx("FD")
+            i += 4
+        else:
+            i += 1
 
 
 def test_reader_splits_resyncs_and_skips_bad_crc():
