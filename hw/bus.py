@@ -178,6 +178,12 @@ def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connecti
     return Connection(port, PacketHandler(2.0), path, baud, latency_ms, tuple(warnings))
 
 
+def _field(eeprom: bytes, address: int, size: int) -> int:
+    """An unsigned item from the EEPROM block read at setup (it starts at EEPROM_START)."""
+    at = address - EEPROM_START
+    return int.from_bytes(eeprom[at:at + size], "little")
+
+
 @dataclass(frozen=True, eq=False)
 class Reading:
     """One group read of the arm's servos, arrays in joint order.
@@ -282,12 +288,10 @@ class Bus:
         then refuse servos that report a hardware error. One BusError names every culprit."""
         missing, wrong = [], []
         for joint in self.config.joints:
-            found = self._ping(joint.id)
-            if found is None:
+            model = self._ping(joint.id)
+            if model is None:
                 missing.append(joint.id)
                 continue
-            model, firmware = found
-            self.firmware[joint.id] = firmware
             expected = SERVOS[joint.model].model_number
             if model != expected:
                 seen = SERVO_BY_MODEL_NUMBER.get(model)
@@ -304,6 +308,7 @@ class Bus:
         faulty = {}
         for servo_id in self.ids:
             self._ensure_status_return(servo_id)
+            self.firmware[servo_id] = self._read(servo_id, FIRMWARE, 1)[0]
             bits = self._read(servo_id, HARDWARE_ERROR, 1)[0]
             if bits:
                 faulty[servo_id] = bits
@@ -321,13 +326,8 @@ class Bus:
         for k, joint in enumerate(self.config.joints):
             servo_id = joint.id
             self._write(servo_id, TORQUE_ENABLE, 1, 0)
-            eeprom = self._read(servo_id, EEPROM_START, EEPROM_LENGTH)
-
-            def current(address: int, size: int, eeprom=eeprom) -> int:
-                at = address - EEPROM_START
-                return int.from_bytes(bytes(eeprom[at:at + size]), "little")
-
-            drive = current(DRIVE_MODE, 1)
+            eeprom = bytes(self._read(servo_id, EEPROM_START, EEPROM_LENGTH))
+            drive = _field(eeprom, DRIVE_MODE, 1)
             if drive & REVERSE_BIT:
                 self.warnings.append(f"{self.name(servo_id)}: Drive Mode had reverse direction "
                                      "set; cleared (the direction lives in the configuration)")
@@ -336,7 +336,7 @@ class Bus:
                       (OPERATING_MODE, 1, POSITION_MODE), (VELOCITY_LIMIT, 4, velocity),
                       (MAX_POSITION, 4, int(hi[k])), (MIN_POSITION, 4, int(lo[k])))
             for address, size, value in wanted:
-                if current(address, size) != value:
+                if _field(eeprom, address, size) != value:
                     self._write(servo_id, address, size, value)
             self._write(servo_id, PROFILE_ACCELERATION, 8, 0)  # acceleration and velocity: none
             self._write(servo_id, BUS_WATCHDOG, 1, 0)
@@ -498,14 +498,14 @@ class Bus:
         self.conn.port.is_using = False  # an interrupted transaction must not block the next
         return self.conn
 
-    def _ping(self, servo_id: int) -> tuple[int, int] | None:
-        """(model number, firmware) of a servo, None if it does not answer the ping."""
+    def _ping(self, servo_id: int) -> int | None:
+        """Model number of a servo, None if it does not answer the ping."""
         corrupt = timeouts = 0
         while True:
             c = self._conn()
             model, result, _ = c.ph.ping(c.port, servo_id)
             if result == COMM_SUCCESS:
-                return model, self._read(servo_id, FIRMWARE, 1)[0]
+                return model
             if result == COMM_RX_TIMEOUT:
                 timeouts += 1
                 if timeouts >= TIMEOUT_TRIES:

@@ -20,7 +20,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import IO
 
@@ -114,6 +114,7 @@ class _Fault:
     kind: str
     what: str
     dead: tuple[int, ...] = ()  # servos that no longer answer
+    alerted: tuple[int, ...] = ()  # servos with a hardware alert, decoded after the stop
     exit_status: int = EXIT_FAULT
 
 
@@ -199,16 +200,8 @@ class _Supervisor:
         flagged = [i for k, i in enumerate(self.config.ids)
                    if reading.alert[k] or (hardware is not None and hardware[k] > 0)]
         if flagged:
-            bits = bus.hardware_errors(flagged)
-            parts = []
-            for servo_id in flagged:
-                b = bits[servo_id]
-                if b:
-                    parts.append(f"{bus.name(servo_id)} reports a hardware error: "
-                                 f"{', '.join(decode_hardware_error(b))} (0x{b:02X})")
-                else:
-                    parts.append(f"{bus.name(servo_id)} raised its hardware alert")
-            return _Fault("hardware_error", "; ".join(parts))
+            return _Fault("hardware_error", f"hardware alert from {_names(bus, flagged)}",
+                          alerted=tuple(flagged))
         if np.nanmax(error, initial=0.0) > self.limit:
             k = int(np.nanargmax(error))
             return _Fault("tracking", f"tracking error {error[k]:.3f} rad on {JOINTS[k]} "
@@ -457,6 +450,8 @@ def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Traject
                         limp = _limp(bus, fault.dead)
             except (KeyboardInterrupt, BusError):
                 state = "unknown"
+            if fault.alerted:
+                fault = replace(fault, what=_hardware_errors(bus, fault.alerted))
         elif torque_off_at_end:
             unconfirmed = bus.torque_off()
             state = "torque_off"
@@ -469,6 +464,20 @@ def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Traject
     finally:
         _restore_signals(previous)
     return fault, state, final_goal, unconfirmed, limp
+
+
+def _hardware_errors(bus: Bus, ids: tuple[int, ...]) -> str:
+    """What the alerted servos report in Hardware Error Status, decoded."""
+    bits = bus.hardware_errors(ids)
+    parts = []
+    for servo_id in ids:
+        b = bits[servo_id]
+        if b:
+            parts.append(f"{bus.name(servo_id)} reports a hardware error: "
+                         f"{', '.join(decode_hardware_error(b))} (0x{b:02X})")
+        else:
+            parts.append(f"{bus.name(servo_id)} raised its hardware alert (status unreadable)")
+    return "; ".join(parts)
 
 
 def _limp(bus: Bus, dead: tuple[int, ...]) -> tuple[int, ...]:

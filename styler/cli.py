@@ -25,6 +25,7 @@ EXAMPLES = {
     "check": "styler check angry knock --json",
     "list": "styler list --json",
     "build-emotions": "styler build-emotions --data ../shared/data/bandai",
+    "matrix": "styler matrix -o docs/library.md",
     "evaluate": "styler evaluate --data ../shared/data/bandai -o docs/validation.md",
     "fake-bus": "styler fake-bus --ids 1-9 --log wire.jsonl --fault drop=3@2.0",
 }
@@ -265,7 +266,7 @@ def cmd_play(args: argparse.Namespace) -> int:
 
 
 def cmd_build_emotions(args: argparse.Namespace) -> int:
-    from styler.library import build_emotions
+    from styler.emotions import build_emotions
 
     for path in build_emotions(Path(args.data), Path(args.output) if args.output else None):
         print(f"{path}: written")
@@ -291,6 +292,31 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         write_atomic(args.output, evaluate.report(cases, kwargs))
         print(f"{args.output}: written")
     return 0
+
+
+def cmd_matrix(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from styler import feasibility
+
+    bar = tqdm(desc="checking", unit=" cells", file=sys.stderr,
+               disable=not sys.stderr.isatty())
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
+    cells = feasibility.matrix(workers=args.workers, progress=progress)
+    bar.close()
+    text = feasibility.markdown(cells)
+    if args.output:
+        from styler.formats import write_atomic
+
+        write_atomic(args.output, text + "\n")
+        print(f"{args.output}: written")
+    else:
+        print(text)
+    return 0 if all(feasibility.acceptable(c) for c in cells) else 1
 
 
 def cmd_fake_bus(args: argparse.Namespace) -> int:
@@ -395,6 +421,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--parts", type=_parts, default=("speed", "amplitude"),
                    help="parts to apply: speed,amplitude (default both)")
     p.add_argument("--speed-mode", choices=("ratio", "replace"), default="ratio")
+
+    p = command("matrix", "check every gesture × emotion at intensities 0.5, 1 and 1.5",
+                cmd_matrix)
+    p.add_argument("-o", "--output", help="write the matrix as Markdown (docs/library.md)")
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
 
     p = command("list", "list the gestures and emotions in the library", cmd_list)
     p.add_argument("--json", action="store_true", help="machine-readable output")

@@ -14,7 +14,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from styler.errors import InputError
-from styler.formats import read_trajectory, read_transform, sha256_file
+from styler.formats import read_trajectory, read_transform
 from styler.resources import emotions_dir, gestures_dir
 from styler.trajectory import Trajectory
 from styler.transform import Blend, Transform, parse_blend
@@ -69,7 +69,7 @@ class Library:
     def emotion_names(self) -> list[str]:
         """Names of the emotions in the library folders, `neutral` first."""
         names = _names(self._dirs(self.emotion_dirs, emotions_dir()), ("*.json",))
-        return [NEUTRAL, *(n for n in names if n != Path(RECIPES).stem)]
+        return [NEUTRAL, *(n for n in names if n != "recipes")]
 
     def gesture(self, name: str) -> Trajectory:
         """A neutral gesture by name or file path (compiled gestures are cached)."""
@@ -89,6 +89,43 @@ class Library:
         """An emotion or blend such as `angry@0.6+tired@0.4` (names or transform files)."""
         return parse_blend(spec, self.emotion)
 
+    def style(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0,
+              **options) -> Trajectory:
+        """The gesture styled with an emotion or blend (`angry@0.6+tired@0.4`); options go to
+        `styler.transform.style` (parts, speed_mode, rate)."""
+        from styler.transform import style
+
+        return style(self.gesture(gesture), self.blend(emotion), intensity, **options)
+
+    def check(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0, *,
+              fix: bool = False, **options):
+        """Style and check in MuJoCo: a `styler.playback.Prepared` (report, playable)."""
+        from styler.playback import prepare
+
+        return prepare(self.gesture(gesture), self.blend(emotion), intensity, fix=fix,
+                       **options)
+
+    def play(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0, *,
+             backend: str = "sim", fix: bool = False, port: str | None = None, **options):
+        """Style, check and play: in MuJoCo (`backend="sim"`, returns the simulation) or on
+        the servos (`backend="hw"`, needs `port`). Raises `Infeasible` when the check fails."""
+        from styler.playback import Infeasible
+
+        prepared = self.check(gesture, emotion, intensity, fix=fix)
+        if prepared.playable is None:
+            raise Infeasible(prepared)
+        if backend == "sim":
+            from styler.sim import simulate
+
+            return simulate(prepared.playable, **options)
+        if backend == "hw":
+            if not port:
+                raise InputError("playing on hardware needs a port", field="port")
+            from hw.stream import play_hw
+
+            return play_hw(prepared, port, **options)
+        raise InputError(f"unknown backend {backend!r}; use sim or hw", field="backend")
+
     def _find(self, name, dirs, suffixes, kind, names) -> Path:
         if _is_path(name):
             path = Path(name)
@@ -101,69 +138,6 @@ class Library:
                     return d / f"{name}{s}"
         raise InputError(f"unknown {kind} {name!r}; known: {', '.join(names()) or 'none'}",
                          field=kind)
-
-
-RECIPES = "recipes.json"
-"""The file in the emotions folder that says how each shipped emotion is learned."""
-
-
-@dataclass(frozen=True)
-class Recipe:
-    """How one shipped emotion is learned: which dataset style and content (first take)."""
-
-    name: str
-    style: str
-    content: str
-    description: str
-
-
-def read_recipes(path: Path | None = None) -> tuple[list[Recipe], str, str]:
-    """The recipes, the attribution and the licence of the shipped emotions."""
-    path = path or emotions_dir() / RECIPES
-    try:
-        doc = json.loads(Path(path).read_text())
-        recipes = [Recipe(r["name"], r["style"], r["content"], r["description"])
-                   for r in doc["emotions"]]
-        return recipes, doc["attribution"], doc["license"]
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise InputError(f"cannot read recipes ({e})", source=str(path)) from None
-
-
-def build_emotions(data: Path, out: Path | None = None,
-                   recipes: Path | None = None) -> list[Path]:
-    """Learn every shipped emotion from the dataset folder and write its transform file.
-
-    The command recorded in each file's provenance (`styler learn ...`, paths relative to the
-    dataset folder) reproduces it exactly.
-    """
-    from styler import __version__
-    from styler.formats import write_transform
-    from styler.transform import Provenance, Source, learn
-
-    data = Path(data)
-    out = Path(out) if out else emotions_dir()
-    items, attribution, license_ = read_recipes(recipes)
-    written = []
-    for r in items:
-        pair = []
-        for style_name in ("normal", r.style):
-            matches = sorted(data.rglob(f"*_{r.content}_{style_name}_*.bvh"))
-            if not matches:
-                raise InputError(f"no {r.content} {style_name} take", source=str(data),
-                                 field=r.name)
-            pair.append(matches[0])
-        rel = [p.relative_to(data).as_posix() for p in pair]
-        sources = tuple(Source(role, p.name, sha256_file(p))
-                        for role, p in zip(("neutral", "emotional"), pair, strict=True))
-        command = (f"styler learn {rel[0]} {rel[1]} -o {r.name}.json --name {r.name} "
-                   f"--description {json.dumps(r.description)} "
-                   f"--attribution {json.dumps(attribution)} --license {json.dumps(license_)}")
-        transform = learn(read_trajectory(pair[0]), read_trajectory(pair[1]), name=r.name,
-                          description=r.description,
-                          provenance=Provenance(sources, __version__, attribution, license_,
-                                                command))
-        written.append(write_transform(transform, out / f"{r.name}.json"))
-    return written
 
 
 def _names(dirs: Sequence[Path], patterns: Sequence[str]) -> list[str]:

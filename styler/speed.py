@@ -175,8 +175,14 @@ def retime(
     terms: Sequence[SpeedTerm],
     mode: SpeedMode = "ratio",
     smoothing: float = 0.0,
+    duration: float | None = None,
+    gain: np.ndarray | None = None,
 ) -> np.ndarray:
     """New time (from 0) of every input frame, all basic periods at once (vectorised).
+
+    `duration` replaces the templates' duration factor Π (T_E/T_N)^w of every period (the
+    robust tempo passes 1 and re-times with `gain`); `gain`, one factor per frame interval,
+    stretches time on top of the templates' timing shape (tempo and hold-aware timing).
 
     `smoothing` (s) low-passes the log of the local stretch across the whole motion, period
     boundaries included, then rescales to the intended total duration: each period warped on
@@ -187,20 +193,23 @@ def retime(
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     starts = bounds[:-1]
     period = np.searchsorted(bounds, np.arange(len(dt)), side="right") - 1
-    duration = times[bounds[1:]] - times[starts]
+    span = times[bounds[1:]] - times[starts]
     total = np.add.reduceat(seg, starts)
     cum = np.cumsum(seg) - seg  # arc length before each interval
     s_before = (cum - cum[starts][period]) / np.maximum(total, MIN_PATH)[period]
-    tau_before = (times[:-1] - times[starts][period]) / duration[period]
+    tau_before = (times[:-1] - times[starts][period]) / span[period]
     eps = 1e-6  # as in normalized_arc: keeps ŝ strictly increasing through holds
-    ds = (seg / np.maximum(total, MIN_PATH)[period]) * (1 - eps) + eps * dt / duration[period]
+    ds = (seg / np.maximum(total, MIN_PATH)[period]) * (1 - eps) + eps * dt / span[period]
     s_mid = s_before * (1 - eps) + eps * tau_before + 0.5 * ds
-    own = (dt / duration[period]) / ds
+    own = (dt / span[period]) / ds
     factor = stretch(s_mid, own, terms, mode)
     factor[total[period] <= MIN_PATH] = 1.0
     stretched = dt * factor
-    scale = duration * duration_factor(terms) / np.add.reduceat(stretched, starts)
+    factor_t = duration_factor(terms) if duration is None else duration
+    scale = span * factor_t / np.add.reduceat(stretched, starts)
     new_dt = stretched * scale[period]
+    if gain is not None:
+        new_dt = new_dt * gain
     if smoothing > 0 and len(dt) > 2:
         sigma = smoothing / float(np.median(dt))
         gain = np.exp(gaussian_filter1d(np.log(new_dt / dt), sigma, mode="nearest"))
@@ -216,15 +225,17 @@ def correspondence(
     mode: SpeedMode = "ratio",
     rate: float | None = None,
     smoothing: float = 0.0,
+    duration: float | None = None,
+    gain: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The correspondence table of a whole motion.
 
     Returns (output times from 0 at `rate` Hz, the input time each output frame reads from,
     the new time of every input frame). Period boundaries map onto each other (exactly when
-    `smoothing` is 0, approximately otherwise; see `retime`).
+    `smoothing` is 0, approximately otherwise; see `retime`, also for `duration` and `gain`).
     """
     rate = rate or float(1.0 / np.median(np.diff(times)))
-    new_times = retime(times, path, bounds, terms, mode, smoothing)
+    new_times = retime(times, path, bounds, terms, mode, smoothing, duration, gain)
     n_out = max(2, round(new_times[-1] * rate) + 1)
     out_times = np.linspace(0.0, new_times[-1], n_out)
     source = np.interp(out_times, new_times, times)

@@ -8,6 +8,14 @@ Intensity: 0 is the neutral input, 1 the learned emotion, values in between inte
 above 1 extrapolate, up to MAX_INTENSITY. Both parts take intensity as an exponent (density
 ratios, duration ratio and amplitude ratios are raised to the power w), so intensity 0 is exactly
 the identity and no intensity can produce a negative ratio. A blend multiplies its terms.
+
+Methods. `method="paper"` is the faithful method: the two parts above and nothing else.
+`method="styler"` (the default) adds the components beyond the paper, each learned from the same
+pair (`Components`) and each switchable by name (`COMPONENTS`): tempo, holds, posture, reach,
+phase, texture, gating, saturation (one module each; see there). Ratios enter as powers of the
+weight, offsets and lags in proportion to it; gating multiplies each term's weight by the
+similarity of the new motion to the transform's source, per category. With no component the
+styler method is the paper method, bit for bit.
 """
 
 from __future__ import annotations
@@ -19,9 +27,20 @@ from typing import Literal
 
 import numpy as np
 
-from styler import amplitude, speed
+from styler import (
+    amplitude,
+    gating,
+    holds,
+    phase,
+    posture,
+    reach,
+    saturation,
+    speed,
+    tempo,
+    texture,
+)
 from styler.alignment import align, map_time
-from styler.arm import CATEGORIES, Arm, load_arm
+from styler.arm import CATEGORIES, CATEGORY_INDEX, JOINTS, Arm, load_arm
 from styler.errors import InputError
 from styler.periods import (
     Segmentation,
@@ -43,8 +62,18 @@ MAX_INTENSITY = 2.0
 PARTS = ("speed", "amplitude")
 """The parts of a transform that `style` can apply."""
 
+COMPONENTS = ("tempo", "holds", "posture", "reach", "phase", "texture", "gating", "saturation")
+"""The components beyond the paper that `style` can add (method "styler")."""
+
+DEFAULT_COMPONENTS = ("tempo", "holds", "posture", "reach", "gating", "saturation")
+"""The components method "styler" applies unless told otherwise (chosen by measurement on the
+leave-one-content-out experiment, docs/validation.md)."""
+
+METHODS = ("paper", "styler")
+
 AmplitudeSource = Literal["mean", "longest"]
 TemplatePeriod = Literal["matched", "longest"]
+Method = Literal["paper", "styler"]
 
 
 @dataclass(frozen=True)
@@ -61,8 +90,12 @@ class LearnSettings:
     segmentation: Segmentation = Segmentation()
     amplitude_source: AmplitudeSource = "mean"  # mean of d over all periods, or the longest one
     template_period: TemplatePeriod = "matched"
+    tempo_source: tempo.TempoSource = "take"  # whole-take ratio, or the DTW-matched moving span
 
     def __post_init__(self) -> None:
+        if self.tempo_source not in ("take", "matched"):
+            raise InputError(f"unknown tempo source {self.tempo_source!r}; use take or matched",
+                             field="tempo_source")
         if self.amplitude_source not in ("mean", "longest"):
             raise InputError(f"unknown amplitude source {self.amplitude_source!r}; use mean or "
                              "longest", field="amplitude_source")
@@ -92,8 +125,51 @@ class Provenance:
 
 
 @dataclass(frozen=True, eq=False)
+class Components:
+    """What the components beyond the paper learned from a take pair (see each module)."""
+
+    tempo: float  # T_E/T_N (tempo.py)
+    move_ratio: float  # moving time M_E/M_N (holds.py)
+    hold_ratio: float  # held time H_E/H_N (holds.py)
+    posture: np.ndarray  # (9,) mean-pose offset E − N, rad (posture.py)
+    reach: dict[str, float]  # whole-take spread ratio E/N per category (reach.py)
+    phase: dict[str, float]  # change of lag behind the shoulder, share of duration (phase.py)
+    speed_ratio: float  # mean joint speed E/N (texture.py)
+    source: gating.Descriptor  # the neutral take's pose and spread per joint (gating.py)
+
+
+def learn_components(neutral: Trajectory, emotional: Trajectory, speeds: tuple[np.ndarray, ...],
+                     source: tempo.TempoSource = "take") -> Components:
+    """The components' parameters from a pair; `speeds` are the takes' wrist speeds per frame."""
+    timing = [holds.timing(v, t.times) for v, t in zip(speeds, (neutral, emotional),
+                                                        strict=True)]
+    move, hold = holds.ratios(*timing)
+    if source == "matched":
+        ratio = tempo.matched_ratio(neutral, emotional, ~holds.held(speeds[0], neutral.times))
+    else:
+        ratio = tempo.take_ratio(neutral, emotional)
+    lag_n, lag_e = (phase.lags(t.times, t.positions) for t in (neutral, emotional))
+    v_n, v_e = (texture.mean_speed(t.times, t.positions) for t in (neutral, emotional))
+    return Components(
+        tempo=ratio,
+        move_ratio=move,
+        hold_ratio=hold,
+        posture=posture.offset((neutral.times, neutral.positions),
+                               (emotional.times, emotional.positions)),
+        reach=reach.ratios(reach.spreads(neutral.times, neutral.positions),
+                           reach.spreads(emotional.times, emotional.positions)),
+        phase={c: lag_e[c] - lag_n[c] for c in CATEGORIES},
+        speed_ratio=float(np.clip(v_e / v_n, 1 / tempo.TEMPO_CAP, tempo.TEMPO_CAP))
+        if v_n > 0 else 1.0,
+        source=gating.describe(neutral.times, neutral.positions),
+    )
+
+
+@dataclass(frozen=True, eq=False)
 class Transform:
-    """An emotional transform: speed templates and per-category amplitudes of a take pair."""
+    """An emotional transform: speed templates and per-category amplitudes of a take pair, and
+    the components beyond the paper (None for a transform read from a version-1 file: it can
+    only be applied with the paper method)."""
 
     name: str
     speed_neutral: SpeedTemplate
@@ -103,6 +179,7 @@ class Transform:
     settings: LearnSettings = LearnSettings()
     provenance: Provenance = Provenance()
     description: str = ""
+    components: Components | None = None
 
     @property
     def amplitude_ratio(self) -> dict[str, float]:
@@ -195,9 +272,10 @@ def learn(
     arm = arm or load_arm()
     seg = settings.segmentation
     templates, amps = [], []
-    spans = []
+    spans, speeds = [], []
     for take in (neutral, emotional):
         path = wrist_path(take, arm, seg.smoothing)
+        speeds.append(wrist_speed(take, arm, seg.smoothing, path))
         bounds = segment(take, arm, seg, path=path)
         if spans and settings.template_period == "matched":
             a, b = matched_period(neutral, take, bounds, *spans[0])
@@ -220,6 +298,7 @@ def learn(
         settings=settings,
         provenance=provenance,
         description=description,
+        components=learn_components(neutral, emotional, tuple(speeds), settings.tempo_source),
     )
 
 
@@ -239,6 +318,22 @@ def matched_period(neutral: Trajectory, emotional: Trajectory, bounds: np.ndarra
     return int(min(ia, ib - 2)), int(ib)
 
 
+def _components(method: str, components: Iterable[str] | None) -> tuple[str, ...]:
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; use {' or '.join(METHODS)}",
+                         field="method")
+    if components is None:
+        return DEFAULT_COMPONENTS if method == "styler" else ()
+    chosen = tuple(components)
+    unknown = set(chosen) - set(COMPONENTS)
+    if unknown:
+        raise InputError(f"unknown component {sorted(unknown)[0]!r}; use "
+                         f"{', '.join(COMPONENTS)}", field="components")
+    if method == "paper" and chosen:
+        raise InputError("the paper method has no components", field="components")
+    return tuple(c for c in COMPONENTS if c in chosen)
+
+
 def style(
     motion: Trajectory,
     emotion: Transform | Blend | None,
@@ -249,6 +344,8 @@ def style(
     rate: float | None = None,
     segmentation: Segmentation | None = None,
     arm: Arm | None = None,
+    method: Method = "styler",
+    components: Iterable[str] | None = None,
 ) -> Trajectory:
     """Apply an emotion (or blend) at `intensity` to a neutral motion; returns a new Trajectory.
 
@@ -256,6 +353,10 @@ def style(
     segmentation it was learned with); amplitude scales each period's chord deviation, then
     speed re-times each period along the wrist path. `rate` sets the output frame rate (default:
     the input's). The styled trajectory carries its new period boundaries.
+
+    `method` "paper" applies only those two parts; "styler" adds `components` (default
+    `DEFAULT_COMPONENTS`; an empty list gives the paper method). A blend with a term learned
+    without components (a version-1 file) falls back to the paper method, as its metadata says.
     """
     parts = tuple(parts)
     unknown = set(parts) - set(PARTS)
@@ -265,11 +366,15 @@ def style(
     if speed_mode not in ("ratio", "replace"):
         raise InputError(f"unknown speed mode {speed_mode!r}; use ratio or replace",
                          field="speed_mode")
+    chosen = _components(method, components)
     blend = as_blend(emotion).scaled(_check_intensity(intensity, "intensity"))
     for t, w in blend.terms:
         _check_intensity(w, f"emotion {t.name}")
+    if any(t.components is None for t, _ in blend.terms):
+        chosen = ()
     label = {"emotion": blend.name, "intensity": float(intensity), "parts": list(parts),
-             "speed_mode": speed_mode}
+             "speed_mode": speed_mode, "method": "styler" if chosen else "paper",
+             "components": list(chosen)}
     meta = {**motion.metadata, "styled": label}
     if blend.is_identity:
         out = motion.replace(metadata=meta)
@@ -279,27 +384,113 @@ def style(
     path = wrist_path(motion, arm, seg.smoothing)
     speed_profile = wrist_speed(motion, arm, seg.smoothing, path)
     bounds = segment(motion, arm, seg, path=path)
+    gates = _gates(motion, blend, "gating" in chosen)
     positions = motion.positions
     if "amplitude" in parts:
-        ratio = amplitude.blend_ratios([(t.amplitude_ratio, w) for t, w in blend.terms])
+        ratio = amplitude.blend_ratios([(_gated(t.amplitude_ratio, g), w)
+                                        for (t, w), g in zip(blend.terms, gates, strict=True)])
         positions = amplitude.scale(motion.times, positions, bounds, ratio)
+    positions = _spatial(motion.times, positions, blend, gates, chosen)
     shaped = motion.replace(positions=positions)
-    if "speed" not in parts:
+    timed = "tempo" in chosen or "holds" in chosen
+    if "speed" not in parts and not timed:
         out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
+        out = _finish(out, motion, blend, gates, chosen, arm)
         return out.resample(rate) if rate else out
-    terms = [speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w) for t, w in blend.terms]
+    terms = ([speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w * g["arm"])
+              for (t, w), g in zip(blend.terms, gates, strict=True)] if "speed" in parts else [])
     tau_c = characteristic_time(speed_profile, motion.times)
+    duration, gain = (1.0, _time_gain(motion.times, speed_profile, blend, gates, chosen)) \
+        if timed else (None, None)
     out_times, source, new_times = speed.correspondence(
         motion.times, path, bounds, terms, speed_mode, rate or motion.rate,
-        smoothing=WARP_SMOOTHING * tau_c,
+        smoothing=WARP_SMOOTHING * tau_c, duration=duration, gain=gain,
     )
     t0 = float(motion.times[0])
-    return Trajectory(
+    out = Trajectory(
         times=t0 + out_times,
         positions=shaped.at(source),
         boundaries=_inner(t0 + new_times, bounds),
         metadata=meta,
     )
+    return _finish(out, motion, blend, gates, chosen, arm)
+
+
+def _gates(motion: Trajectory, blend: Blend, on: bool) -> list[dict[str, float]]:
+    """Per term, the gate per category and for the whole arm (all 1 without gating)."""
+    ones = dict.fromkeys((*CATEGORIES, "arm"), 1.0)
+    if not on:
+        return [ones for _ in blend.terms]
+    here = gating.describe(motion.times, motion.positions)
+    return [gating.gates(t.components.source, here) for t, _ in blend.terms]
+
+
+def _gated(ratio: dict[str, float], gate: dict[str, float]) -> dict[str, float]:
+    """A ratio per category raised to its gate (unchanged where the gate is 1)."""
+    return {c: (r if gate[c] == 1.0 else float(r ** gate[c])) for c, r in ratio.items()}
+
+
+def _spatial(times: np.ndarray, positions: np.ndarray, blend: Blend,
+             gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
+    """Reach, posture and phase, in that order, on the input's time base."""
+    weights = [w * gating.per_joint(g) for (_, w), g in zip(blend.terms, gates, strict=True)]
+    comps = [t.components for t, _ in blend.terms]
+    if "reach" in chosen:
+        log_gain = sum(wj * np.log(_per_joint(c.reach)) for c, wj in zip(comps, weights,
+                                                                          strict=True))
+        positions = reach.scale(times, positions, np.exp(log_gain))
+    if "posture" in chosen:
+        shift = sum(wj * c.posture for c, wj in zip(comps, weights, strict=True))
+        positions = posture.apply(times, positions, shift)
+    if "phase" in chosen:
+        lag = sum(wj * _per_joint(c.phase) for c, wj in zip(comps, weights, strict=True))
+        interp = Trajectory(times, positions).spline()
+        positions = phase.shift(times, positions, lag, interp)
+    return positions
+
+
+def _per_joint(by_category: dict[str, float]) -> np.ndarray:
+    out = np.zeros(len(JOINTS))
+    for c, idx in CATEGORY_INDEX.items():
+        out[idx] = by_category[c]
+    return out
+
+
+def _time_gain(times: np.ndarray, speed_profile: np.ndarray, blend: Blend,
+               gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
+    """Time stretch per frame interval from the tempo and hold-aware timing."""
+    weights = [w * g["arm"] for (_, w), g in zip(blend.terms, gates, strict=True)]
+    comps = [t.components for t, _ in blend.terms]
+    dt = np.diff(times)
+    if "holds" in chosen:
+        move = float(np.exp(sum(w * np.log(c.move_ratio) for c, w in zip(comps, weights,
+                                                                             strict=True))))
+        hold = float(np.exp(sum(w * np.log(c.hold_ratio) for c, w in zip(comps, weights,
+                                                                             strict=True))))
+        gain = holds.interval_gain(holds.held(speed_profile, times), move, hold)
+    else:
+        gain = np.ones_like(dt)
+    if "tempo" in chosen:
+        ratio = float(np.exp(sum(w * np.log(c.tempo) for c, w in zip(comps, weights,
+                                                                         strict=True))))
+        gain = gain * (ratio * dt.sum() / (gain * dt).sum())
+    return gain
+
+
+def _finish(out: Trajectory, motion: Trajectory, blend: Blend, gates: list[dict[str, float]],
+            chosen: tuple[str, ...], arm: Arm) -> Trajectory:
+    """Speed texture and saturation on the re-timed motion."""
+    positions = out.positions
+    if "texture" in chosen:
+        ratio = float(np.exp(sum(w * g["arm"] * np.log(t.components.speed_ratio)
+                                 for (t, w), g in zip(blend.terms, gates, strict=True))))
+        target = ratio * texture.mean_speed(motion.times, motion.positions)
+        speed_profile = wrist_speed(out, arm)
+        sigma = characteristic_time(speed_profile, out.times)
+        positions, _ = texture.sharpen(out.times, positions, target, sigma)
+    if "saturation" in chosen:
+        positions = saturation.limit(positions, arm.lower, arm.upper)
+    return out if positions is out.positions else out.replace(positions=positions)
 
 
 def _inner(times: np.ndarray, bounds: np.ndarray) -> tuple[float, ...] | None:

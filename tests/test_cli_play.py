@@ -28,10 +28,10 @@ def run(argv, capsys):
 def test_check_json_for_a_shipped_pair(capsys):
     code, out, _ = run(["check", "angry", "knock", "--json"], capsys)
     doc = json.loads(out)
-    assert KEYS <= set(doc) and code == (0 if doc["feasible"] else 1)
+    assert set(doc) >= KEYS and code == (0 if doc["feasible"] else 1)
     assert [j["name"] for j in doc["joints"]][:2] == ["sternum_flex", "sternum_twist"]
     for j in doc["joints"]:
-        assert JOINT_KEYS <= set(j)
+        assert set(j) >= JOINT_KEYS
         assert j["peak_velocity"] <= j["velocity_limit"] or not doc["feasible"]
 
 

@@ -28,6 +28,7 @@ from test_hw_bus import (
     ticks,
 )
 
+from hw import cli
 from hw.bus import Bus
 from hw.config import default_config
 from hw.stream import Refused, play_hw, stream
@@ -251,15 +252,20 @@ def start_command(bus_process, tmp_path: Path, motion: Trajectory):
     return proc, log
 
 
-def test_sigint_to_the_command_holds_position_then_exits_130(fake, tmp_path, motion):
+@pytest.mark.parametrize("sig, status, words", [
+    (signal.SIGINT, 130, "stopped: interrupted (Ctrl-C)"),
+    (signal.SIGTERM, 143, "stopped: terminated (SIGTERM)"),
+], ids=["sigint", "sigterm"])
+def test_signal_to_the_command_holds_position_then_exits(fake, tmp_path, motion, sig, status,
+                                                         words):
     bus_process = fake()
     proc, log = start_command(bus_process, tmp_path, motion)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=30)
-    assert proc.returncode == 130, err
-    assert "stopped: interrupted (Ctrl-C)" in out and "all servos holding position" in out
+    assert proc.returncode == status, err
+    assert words in out and "all servos holding position" in out
     _, summary = run_log(log)
-    assert summary["exit_status"] == 130 and summary["safe_state"] == "hold"
+    assert summary["exit_status"] == status and summary["safe_state"] == "hold"
     assert set(bus_process.registers(TORQUE, 1).values()) == {1}
     assert bus_process.registers(GOAL, 4) == dict(zip(IDS, summary["final_goal"], strict=True))
 
@@ -304,3 +310,19 @@ def test_soft_start_from_outside_the_joint_ranges_is_refused_and_nothing_moves(f
     for write in bus_process.goal_writes():  # at most the hold: goal = present, sternum left be
         assert 1 not in write
         assert all(abs(v - present[i]) <= 3 for i, v in write.items())
+
+
+def test_play_command_refuses_an_infeasible_motion_and_names_a_bad_port(tmp_path, motion,
+                                                                         capsys):
+    rest = load_arm().rest_pose()
+    t = np.linspace(0.0, 0.3, 31)
+    fling = Trajectory(t, rest + np.outer(np.sin(np.pi * t / 0.6) ** 2, np.eye(9)[ABD]) * 1.5)
+    write_trajectory(fling, tmp_path / "fling.json")
+    write_trajectory(motion, tmp_path / "fine.json")
+    port = str(tmp_path / "no-such-port")
+    assert cli.main(["play", "neutral", str(tmp_path / "fling.json"), "--port", port]) == 1
+    out = capsys.readouterr().out
+    assert "refused:" in out and "nothing was sent" in out
+    assert cli.main(["play", "neutral", str(tmp_path / "fine.json"), "--port", port]) == 2
+    err = capsys.readouterr().err
+    assert "no-such-port" in err and "cannot open the serial port" in err

@@ -13,8 +13,8 @@ import pytest
 from conftest import mocap_dir
 
 from styler import evaluate
+from styler.emotions import build_emotions
 from styler.formats import read_transform
-from styler.library import build_emotions
 from styler.mocap import import_bvh
 from styler.resources import emotions_dir
 from styler.transform import learn, style

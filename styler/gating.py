@@ -1,0 +1,58 @@
+"""Transfer gating: a transform acts fully on a gesture like the one it was learned on, and only
+partly on a very different one.
+
+The source's neutral take is summarised per joint by its time-averaged pose and its spread
+(standard deviation over time): eighteen numbers, no trajectory. A new motion's distance from it
+in a category is the RMS over the category's joints of both differences (rad), and its gate is
+exp(−(d/GATE_SCALE)²): 1 for the same gesture, 0.37 at one GATE_SCALE away. The timing
+components use the gate of the whole arm (all nine joints).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from styler.arm import CATEGORY_INDEX, JOINTS
+
+GATE_SCALE = 0.3
+"""rad: the pose/spread distance at which a transform acts at exp(−1) of its strength."""
+
+
+@dataclass(frozen=True, eq=False)
+class Descriptor:
+    """Per joint, the time-averaged pose and the standard deviation over time (rad)."""
+
+    mean: np.ndarray  # (9,)
+    spread: np.ndarray  # (9,)
+
+
+def describe(times: np.ndarray, positions: np.ndarray) -> Descriptor:
+    """The descriptor of a motion (time-weighted, so independent of the frame rate)."""
+    w = np.gradient(times)
+    w = w / w.sum()
+    mean = (positions * w[:, None]).sum(axis=0)
+    spread = np.sqrt(((positions - mean) ** 2 * w[:, None]).sum(axis=0))
+    return Descriptor(mean, spread)
+
+
+def distances(a: Descriptor, b: Descriptor) -> dict[str, float]:
+    """Per category and for the whole arm ("arm"), the RMS pose and spread difference (rad)."""
+    sq = (a.mean - b.mean) ** 2 + (a.spread - b.spread) ** 2
+    out = {c: float(np.sqrt(sq[idx].mean())) for c, idx in CATEGORY_INDEX.items()}
+    out["arm"] = float(np.sqrt(sq.mean()))
+    return out
+
+
+def gates(a: Descriptor, b: Descriptor, scale: float = GATE_SCALE) -> dict[str, float]:
+    """exp(−(d/scale)²) per category and for the whole arm ("arm")."""
+    return {k: float(np.exp(-((d / scale) ** 2))) for k, d in distances(a, b).items()}
+
+
+def per_joint(gate: dict[str, float]) -> np.ndarray:
+    """A per-category mapping spread over the joints, (9,)."""
+    out = np.ones(len(JOINTS))
+    for c, idx in CATEGORY_INDEX.items():
+        out[idx] = gate[c]
+    return out

@@ -1,0 +1,40 @@
+"""Speed texture: reach the learned speed ratio by sharpening or smoothing the motion's detail.
+
+A pair gives the ratio of mean joint speed, emotional over neutral. Re-timing and the spatial
+parts change the speed too; what they leave undone is made up by scaling the motion's detail,
+its difference from a Gaussian low-pass of width τc (the motion's characteristic time):
+θ' = low + G·(θ − low), with the G in [1/GAIN_CAP, GAIN_CAP] whose mean joint speed comes
+closest to the target (a sharper, jerkier motion for G > 1, a smoother one for G < 1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+GAIN_CAP = 2.0
+"""Largest detail gain (and inverse)."""
+
+GAINS = np.geomspace(1 / GAIN_CAP, GAIN_CAP, 81)
+"""The gains searched."""
+
+
+def mean_speed(times: np.ndarray, positions: np.ndarray) -> float:
+    """Mean absolute joint speed over time and joints, rad/s."""
+    return float(np.mean(np.abs(np.gradient(positions, times, axis=0))))
+
+
+def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
+            sigma: float) -> tuple[np.ndarray, float]:
+    """Positions whose mean joint speed is as close to `target` (rad/s) as a detail gain allows,
+    and that gain; `sigma` (s) is the low-pass width separating detail from the motion."""
+    step = float(np.median(np.diff(times)))
+    if sigma <= 0 or len(times) < 5:
+        return positions, 1.0
+    low = gaussian_filter1d(positions, sigma / step, axis=0, mode="nearest")
+    detail = positions - low
+    v_low, v_detail = (np.gradient(x, times, axis=0) for x in (low, detail))
+    speeds = np.abs(v_low[None] + GAINS[:, None, None] * v_detail[None]).mean(axis=(1, 2))
+    miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(GAINS))  # ties: the gentler gain
+    gain = float(GAINS[int(np.argmin(miss))])
+    return low + gain * detail, gain
