@@ -400,11 +400,11 @@ class Bus:
         for servo_id, data in group.data.items():
             k = self._index[servo_id]
             at = PRESENT_POSITION - address
-            ticks[k] = int(units.to_signed(int.from_bytes(data[at:at + 4], "little"), 4))
+            ticks[k] = int.from_bytes(data[at:at + 4], "little", signed=True)
             ok[k] = True
             alert[k] = bool(group.errors.get(servo_id, 0) & ALERT)
             if health:
-                current[k] = int(units.to_signed(int.from_bytes(data[0:2], "little"), 2))
+                current[k] = int.from_bytes(data[0:2], "little", signed=True)
                 temperature[k] = data[PRESENT_TEMPERATURE - address]
         if health:
             hardware = np.full(n, -1, np.int64)

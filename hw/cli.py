@@ -106,7 +106,10 @@ def run_play(prepared, *, port: str | None, baud: int | None = None, rate: float
     out = out or sys.stdout
     err = err or sys.stderr
     from styler.check import format_report
+    from styler.repair import format_repair
 
+    if prepared.repair is not None:  # --fix: say what it changed, or why nothing works
+        print(format_repair(prepared.repair), file=out)
     if prepared.playable is None:
         print(format_report(prepared.report), file=out)
         print(f"refused: {prepared.emotion} at intensity {prepared.intensity:g} failed the "

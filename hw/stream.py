@@ -1,8 +1,9 @@
 """Streaming a checked trajectory to the servos at a fixed rate, under a safety supervisor.
 
-`stream` moves the arm slowly from where it is to the trajectory's first pose (a checked
-min-jerk move), plays the trajectory on absolute deadlines (goal k = trajectory at k/rate, read
-back every cycle), then holds the last pose or makes a second checked move to rest. The
+`stream` moves the arm slowly from where it is (a joint resting on a hard stop just past its
+range: from the range's edge) to the trajectory's first pose (a checked min-jerk move), plays
+the trajectory on absolute deadlines (goal k = trajectory at k/rate, read back every cycle),
+then holds the last pose or makes a second checked move to rest. The
 supervisor ends every fault in the configured safe state (hold position or torque off) within
 the control period in which it is seen, with a one-line reason: a servo that stops answering or
 garbled replies (3 failed reads in a row), a hardware error (alert bit, Hardware Error Status),
@@ -40,6 +41,12 @@ SOFT_START_SPEED = 0.3
 
 MIN_MOVE = 0.3
 """Shortest soft start / move to rest, s."""
+
+RANGE_SLACK = 0.01
+"""How far outside a joint's range (rad, about 6 ticks) the present pose may be for the soft
+start to begin at the range's edge rather than be refused: an unpowered arm rests on its hard
+stops, which the encoders read a tick or two past the range (the goal at the wire is clamped
+to the edge anyway)."""
 
 MIN_JERK_PEAK = 15.0 / 8.0
 """Peak over mean speed of a min-jerk move: its duration is 15/8 · distance / peak speed."""
@@ -137,6 +144,14 @@ def slow_move(start: np.ndarray, end: np.ndarray, rate: float,
     u = t / duration
     s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
     return Trajectory(t, start + (end - start) * s[:, None], metadata={"name": "slow move"})
+
+
+def _into_range(q: np.ndarray, slack: float = RANGE_SLACK) -> np.ndarray:
+    """The pose with each joint that is at most `slack` outside its range put on the range's
+    edge; joints further out are left as they are, for the soft start's check to refuse."""
+    arm = load_arm()
+    near = (q >= arm.lower - slack) & (q <= arm.upper + slack)
+    return np.where(near, np.clip(q, arm.lower, arm.upper), q)
 
 
 def _check_move(move: Trajectory, rate: float, what: str) -> None:
@@ -369,7 +384,7 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
         if end == "rest":
             moves["rest"] = slow_move(last, load_arm().rest_pose(), rate, soft_start_speed)
             _check_move(moves["rest"], rate, "the move to rest")
-        present = config.to_radians(bus.read_positions())
+        present = _into_range(config.to_radians(bus.read_positions()))
         moves["soft_start"] = slow_move(present, first, rate, soft_start_speed)
         _check_move(moves["soft_start"], rate, "the soft start from the present pose")
     except Refused as e:

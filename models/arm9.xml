@@ -22,6 +22,12 @@
 
   Joint damping is the servo's back-EMF slope (stall torque / no-load speed): with the actuator
   clamped at ±stall torque this reproduces the voltage-limited torque-speed line exactly.
+
+  sternum_flex carries the whole arm: a counterbalance spring (torsion or gas spring, 1.0 N·m/rad,
+  neutral at -1.0 rad, so it pulls the chest back with 1.0 N·m when upright and 1.7 N·m at full
+  lean) takes the arm's forward gravity load off its servo. Without it the neutral gestures use up
+  to 81 % of the XM540-W270's continuous torque and most emotional leans exceed it; with it, at most
+  48 %. Unpowered, the spring rests the chest against its back limit.
 -->
 <mujoco model="arm9">
   <compiler angle="radian" autolimits="true"/>
@@ -86,7 +92,8 @@
           contype="0" conaffinity="0"/>
 
     <body name="sternum" pos="0 0 0.04">
-      <joint name="sternum_flex" class="XM540-W270" axis="0 1 0" range="-0.3 0.7"/>
+      <joint name="sternum_flex" class="XM540-W270" axis="0 1 0" range="-0.3 0.7"
+             stiffness="1.0" springref="-1.0"/>
       <inertial pos="0 0 0.02" mass="0.25" diaginertia="3e-4 3e-4 3e-4"/>
       <geom class="servo" type="box" pos="0 0 0.02" size="0.017 0.025 0.034"/>
       <body name="chest" pos="0 0 0.04">

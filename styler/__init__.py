@@ -13,8 +13,18 @@ __all__ = [
     "SERVOS",
     "Arm",
     "InputError",
+    "Library",
     "Servo",
     "Trajectory",
     "__version__",
     "load_arm",
 ]
+
+
+def __getattr__(name: str):
+    """`styler.Library` without importing the whole library at `import styler`."""
+    if name == "Library":
+        from styler.library import Library
+
+        return Library
+    raise AttributeError(f"module 'styler' has no attribute {name!r}")

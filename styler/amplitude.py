@@ -14,7 +14,12 @@ One decision beyond the paper: straight chords meet at a corner at every period 
 chord + r·(θ − chord) jumps in velocity there by (1 − r) times the change of chord slope (a
 kink the servos feel as a torque spike). The chord used here is the monotone cubic (PCHIP)
 through the period endpoints: the straight chord itself for a single period, the same
-endpoints always, and smooth across boundaries. Learning measures d from the same curve.
+endpoints always, and smooth across boundaries. At the motion's first and last pose the chord
+starts and ends at rest, as a gesture (and a capture's idle start) does, instead of PCHIP's
+extrapolated end slope: otherwise the motion, still at rest while the chord has already set
+off, deviates backwards, and a ratio above 1 throws the limb the wrong way at the start (into
+the body). The chord depends on the period endpoints only, so scaling is exact. Learning
+measures d from the same curve.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
+from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
 from styler.arm import CATEGORIES, CATEGORY_INDEX
 
@@ -39,7 +44,10 @@ def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.n
     if len(bounds) == 2:
         t = (times - times[0]) / (times[-1] - times[0])
         return positions[0] * (1 - t)[:, None] + positions[-1] * t[:, None]
-    return PchipInterpolator(times[bounds], positions[bounds], axis=0)(times)
+    knots = times[bounds]
+    slopes = PchipInterpolator(knots, positions[bounds], axis=0).derivative()(knots)
+    slopes[[0, -1]] = 0.0
+    return CubicHermiteSpline(knots, positions[bounds], slopes, axis=0)(times)
 
 
 def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -28,6 +29,7 @@ EXAMPLES = {
     "matrix": "styler matrix -o docs/library.md",
     "evaluate": "styler evaluate --data ../shared/data/bandai -o docs/validation.md",
     "fake-bus": "styler fake-bus --ids 1-9 --log wire.jsonl --fault drop=3@2.0",
+    "servos": "styler servos scan --port /dev/ttyUSB0 --ids 1-9",
 }
 
 
@@ -48,6 +50,16 @@ def _floats(text: str) -> tuple[float, ...]:
 
 def _parts(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
+
+
+def _variants(text: str) -> str:
+    from styler.evaluate import VARIANTS
+
+    unknown = [v for v in _parts(text) if v not in VARIANTS] if text != "all" else []
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown variant {unknown[0]!r}; use all or "
+                                         f"{', '.join(VARIANTS)}")
+    return text
 
 
 # --- commands -----------------------------------------------------------------------------
@@ -91,7 +103,8 @@ def _styled(args: argparse.Namespace, library=None):
         neutral = neutral.replace(boundaries=args.boundaries)
     blend = library.blend(args.emotion)
     styled = style(neutral, blend, args.intensity, parts=args.parts, speed_mode=args.speed_mode,
-                   rate=getattr(args, "rate", None))
+                   rate=getattr(args, "rate", None), method=args.method,
+                   components=args.components)
     return neutral, blend, styled
 
 
@@ -188,7 +201,7 @@ def _prepare(args: argparse.Namespace):
     try:
         return prepare(neutral, library.blend(args.emotion), args.intensity, fix=args.fix,
                        limits=_limits(args), parts=args.parts, speed_mode=args.speed_mode,
-                       progress=progress)
+                       method=args.method, components=args.components, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -221,10 +234,12 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_play(args: argparse.Namespace) -> int:
-    if args.hw:
-        print("styler: playback on hardware (--hw) is not built yet (issue 4); nothing was "
-              "sent. Use --sim.", file=sys.stderr)
-        return 2
+    if args.hw:  # style and check here, stream in hw/ (it refuses what failed the check)
+        from hw.cli import run_play
+
+        return run_play(_prepare(args), port=args.port, baud=args.baud,
+                        rate=args.control_rate, config=args.config, log=args.log,
+                        end=args.end, torque_off_at_end=args.torque_off_at_end)
     if not args.sim:
         raise InputError("say where to play: --sim (MuJoCo) or --hw (the servos)",
                          field="play")
@@ -279,18 +294,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     data = Path(args.data)
     if not data.is_dir():
         raise InputError("not a folder", source=str(data), field="--data")
-    kwargs = {"parts": args.parts, "speed_mode": args.speed_mode}
-    cases = evaluate.run(data, style_kwargs=kwargs)
+    variants = evaluate.VARIANTS if args.variants == "all" else {
+        name: evaluate.VARIANTS[name] for name in _parts(args.variants)}
+    cases = evaluate.run(data, variants=variants)
     if not cases:
         raise InputError("no neutral/emotional take pairs found (dataset-N_CONTENT_STYLE_TAKE.bvh)",
                          source=str(data))
-    text = evaluate.table(cases)
-    print(text)
-    if args.output:
+    if args.output:  # files first: a closed pipe on stdout must not lose them
         from styler.formats import write_atomic
 
-        write_atomic(args.output, evaluate.report(cases, kwargs))
-        print(f"{args.output}: written")
+        out = Path(args.output)
+        figure = evaluate.figure(cases, out.with_suffix(".png"))
+        write_atomic(out, evaluate.report(cases, figure.name))
+    print(evaluate.summary(cases))
+    if args.output:
+        print(f"{figure}: written\n{out}: written")
     return 0
 
 
@@ -325,6 +343,12 @@ def cmd_fake_bus(args: argparse.Namespace) -> int:
     return fake_bus(args.rest)
 
 
+def cmd_servos_scan(args: argparse.Namespace) -> int:
+    from hw.cli import run_scan
+
+    return run_scan(args.port, args.baud, args.config, args.ids)
+
+
 def cmd_not_built(what: str, issue: int) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         print(f"styler: {what} is not built yet (issue {issue}); nothing was run.",
@@ -349,6 +373,18 @@ def _add_style_args(p: argparse.ArgumentParser) -> None:
                    help="substitute the frame distribution by ratio (default) or replace it")
     p.add_argument("--boundaries", type=_floats, default=None,
                    help="basic-period boundary times of the gesture, seconds: 0.8,1.6")
+    _add_method_args(p)
+
+
+def _add_method_args(p: argparse.ArgumentParser) -> None:
+    from styler.transform import COMPONENTS, DEFAULT_COMPONENTS, METHODS
+
+    p.add_argument("--method", choices=METHODS, default="styler",
+                   help="paper: the faithful method of Amaya et al.; styler (default) adds "
+                   "the components beyond the paper")
+    p.add_argument("--components", type=_parts, default=None,
+                   help=f"components of the styler method, comma-separated, from "
+                   f"{','.join(COMPONENTS)} (default {','.join(DEFAULT_COMPONENTS)})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -417,10 +453,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("evaluate", "the paper's experiment on captures, leave-one-content-out",
                 cmd_evaluate)
     p.add_argument("--data", required=True, help="folder of BVH takes")
-    p.add_argument("-o", "--output", help="write the report as Markdown (e.g. docs/validation.md)")
-    p.add_argument("--parts", type=_parts, default=("speed", "amplitude"),
-                   help="parts to apply: speed,amplitude (default both)")
-    p.add_argument("--speed-mode", choices=("ratio", "replace"), default="ratio")
+    p.add_argument("-o", "--output",
+                   help="write the report as Markdown and its figure as PNG beside it "
+                   "(e.g. docs/validation.md)")
+    p.add_argument("--variants", default="all", type=_variants,
+                   help="comma-separated variants to compare (default all: paper, "
+                   "paper + each component, default)")
 
     p = command("matrix", "check every gesture × emotion at intensities 0.5, 1 and 1.5",
                 cmd_matrix)
@@ -433,6 +471,19 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("fake-bus", "emulate the arm's Dynamixel servos on a pseudo-terminal "
                 "(prints its path first)", cmd_fake_bus)
     p.add_argument("rest", nargs=argparse.REMAINDER, help="see styler fake-bus --help")
+
+    p = command("servos", "Dynamixel servo utilities (real bus or styler fake-bus)", None)
+    actions = p.add_subparsers(dest="action", metavar="ACTION", parser_class=Parser,
+                               required=True)
+    p = actions.add_parser("scan", help="list the servos that answer on a port",
+                           description="ping servo IDs on a port; list IDs, models, hardware "
+                           "errors and the configured joint of each", epilog=f"example: "
+                           f"{EXAMPLES['servos']}")
+    p.set_defaults(fn=cmd_servos_scan)
+    p.add_argument("--port", required=True, help="serial port, e.g. /dev/ttyUSB0")
+    p.add_argument("--baud", type=int, default=None, help="bit/s (default: the configuration's)")
+    p.add_argument("--ids", default=None, help="ping only these IDs, e.g. 1-9 (default: all)")
+    p.add_argument("--config", default=None, help="arm configuration TOML (default hw/arm9.toml)")
 
     p = command("check", "check a styled gesture in MuJoCo against the arm and its servos",
                 cmd_check)
@@ -451,6 +502,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ghost", action="store_true", help="show the neutral motion as a ghost")
     p.add_argument("--fps", type=float, default=30.0, help="frames per second of --record")
     p.add_argument("--view", action="store_true", help="open MuJoCo's interactive viewer")
+    hw = p.add_argument_group("on the arm (--hw)")
+    hw.add_argument("--port", default=None, help="serial port (default: the configuration's)")
+    hw.add_argument("--baud", type=int, default=None, help="bit/s (default: the configuration's)")
+    hw.add_argument("--rate", dest="control_rate", metavar="HZ", type=float,
+                    default=argparse.SUPPRESS, help="the same as --control-rate")
+    hw.add_argument("--config", default=None, help="arm configuration TOML (default "
+                    "hw/arm9.toml)")
+    hw.add_argument("--log", default=None, help="write what was commanded and read, one JSON "
+                    "line per cycle")
+    hw.add_argument("--end", choices=("hold", "rest"), default=None,
+                    help="after the last frame: hold it or move to rest (default: config)")
+    hw.add_argument("--torque-off-at-end", action="store_true", help="torque off when done")
     return parser
 
 
@@ -487,6 +550,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("styler: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `styler ... | head`: the reader left; not an error of ours
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
+        return 0
     except (InputError, OSError) as e:
         if args.debug:
             raise

@@ -61,7 +61,7 @@ def source_scores(data: Path, style: str) -> dict[str, tuple[float, int]]:
     from styler import evaluate
 
     groups = defaultdict(list)
-    for case in evaluate.run(data, emotions=[style]):
+    for case in evaluate.run(data, emotions=[style]):  # styled the default way
         groups[case.source].append(case)
     out = {}
     for source, cases in groups.items():

@@ -6,7 +6,8 @@ Trajectory JSON (`"format": "styler.trajectory"`, version 1):
      "boundaries": [s, ...] (optional), "metadata": {...} (optional)}
 Trajectory CSV: header `time,<the 9 joint names>` (any column order), seconds and radians;
 lines starting with `#` are comments.
-Transform JSON (`"format": "styler.transform"`, version 1): see `transform_to_dict`.
+Transform JSON (`"format": "styler.transform"`, version 2; version 1, without the components
+beyond the paper, is still read): see `transform_to_dict`.
 The extension picks the format (.json, .csv; .bvh is read through styler.mocap).
 """
 
@@ -26,14 +27,21 @@ import numpy as np
 
 from styler.arm import CATEGORIES, JOINTS
 from styler.errors import InputError
+from styler.gating import Descriptor
 from styler.periods import Segmentation
 from styler.speed import SpeedTemplate
 from styler.trajectory import Trajectory
-from styler.transform import LearnSettings, Provenance, Source, Transform
+from styler.transform import Components, LearnSettings, Provenance, Source, Transform
 
 TRAJECTORY_FORMAT = "styler.trajectory"
 TRANSFORM_FORMAT = "styler.transform"
 VERSION = 1
+"""Version of the trajectory schema."""
+
+TRANSFORM_VERSION = 2
+"""Version of the transform schema written; TRANSFORM_READS lists those read."""
+
+TRANSFORM_READS = (1, 2)
 
 
 def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str) -> Path:
@@ -45,6 +53,7 @@ def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, file_mode())  # mkstemp makes it private; a written file is not
         with os.fdopen(fd, "w", newline="") as f:
             if isinstance(write, str):
                 f.write(write)
@@ -57,12 +66,19 @@ def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str)
     return path
 
 
+def file_mode() -> int:
+    """The permissions a newly created file gets here (0o666 less the umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def sha256_file(path: str | Path) -> str:
     """Hex SHA-256 of a file's bytes (provenance of learned transforms)."""
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _read_json(path: Path, expected: str) -> dict[str, Any]:
+def _read_json(path: Path, expected: str, versions: tuple[int, ...] = (VERSION,)) -> dict[str, Any]:
     try:
         doc = json.loads(path.read_text())
     except FileNotFoundError:
@@ -72,9 +88,9 @@ def _read_json(path: Path, expected: str) -> dict[str, Any]:
     if not isinstance(doc, dict) or doc.get("format") != expected:
         raise InputError(f"not a {expected} file (\"format\" should be {expected!r})",
                          source=str(path), field="format")
-    if doc.get("version") != VERSION:
+    if doc.get("version") not in versions:
         raise InputError(f"unsupported version {doc.get('version')!r} (this styler reads "
-                         f"{VERSION})", source=str(path), field="version")
+                         f"{', '.join(map(str, versions))})", source=str(path), field="version")
     return doc
 
 
@@ -214,12 +230,33 @@ def _template_dict(t: SpeedTemplate) -> dict[str, Any]:
             "duration": round(t.duration, 9), "rho": [round(float(v), 6) for v in t.rho]}
 
 
+def _rounded(values: dict[str, float] | np.ndarray, names: tuple[str, ...] = JOINTS
+             ) -> dict[str, float]:
+    items = values.items() if isinstance(values, dict) else zip(names, values, strict=True)
+    return {k: round(float(v), 9) for k, v in items}
+
+
+def _components_dict(c: Components, source: str) -> dict[str, Any]:
+    return {
+        "tempo": {"ratio": round(c.tempo, 9), "source": source},
+        "holds": {"move_ratio": round(c.move_ratio, 9), "hold_ratio": round(c.hold_ratio, 9)},
+        "posture": _rounded(c.posture),
+        "reach": _rounded(c.reach),
+        "phase": _rounded(c.phase),
+        "texture": {"speed_ratio": round(c.speed_ratio, 9)},
+        "gating": {"mean": _rounded(c.source.mean), "spread": _rounded(c.source.spread)},
+    }
+
+
 def transform_to_dict(t: Transform) -> dict[str, Any]:
-    """The JSON document of a transform: templates, amplitudes, settings and provenance."""
+    """The JSON document of a transform: templates, amplitudes, the components beyond the
+    paper (when learned), settings and provenance."""
     seg = t.settings.segmentation
+    extra = ({"components": _components_dict(t.components, t.settings.tempo_source)}
+             if t.components is not None else {})
     return {
         "format": TRANSFORM_FORMAT,
-        "version": VERSION,
+        "version": TRANSFORM_VERSION if t.components is not None else 1,
         "name": t.name,
         "description": t.description,
         "speed": {
@@ -234,6 +271,7 @@ def transform_to_dict(t: Transform) -> dict[str, Any]:
             "emotional": {c: round(v, 9) for c, v in t.amplitude_emotional.items()},
             "ratio": {c: round(v, 9) for c, v in t.amplitude_ratio.items()},
         },
+        **extra,
         "settings": {"segmentation": {"mode": seg.mode, "smoothing": seg.smoothing,
                                       "min_period": seg.min_period,
                                       "depth": seg.depth, "floor": seg.floor,
@@ -280,14 +318,63 @@ def _amplitudes(doc: Any, source: str, field: str) -> dict[str, float]:
     return out
 
 
+def _numbers(doc: Any, names: tuple[str, ...], source: str, field: str,
+             positive: bool = False) -> np.ndarray:
+    """Finite numbers for each name of a mapping (positive ones if asked)."""
+    if not isinstance(doc, dict):
+        raise InputError(f"must map {', '.join(names[:2])}, ... to numbers", source=source,
+                         field=field)
+    out = []
+    for k in names:
+        v = doc.get(k)
+        if not isinstance(v, int | float) or not np.isfinite(v) or (positive and v <= 0):
+            raise InputError(f"{k} must be a {'positive ' if positive else ''}number",
+                             source=source, field=field)
+        out.append(float(v))
+    return np.array(out)
+
+
+def _components(doc: Any, source: str) -> Components:
+    if not isinstance(doc, dict):
+        raise InputError("must be an object", source=source, field="components")
+
+    def part(key: str) -> Any:
+        return _field(doc, key, source)
+
+    def one(key: str, item: str) -> float:
+        return float(_numbers(part(key), (item,), source, f"components.{key}", True)[0])
+
+    cats = tuple(CATEGORIES)
+    gate = part("gating")
+    return Components(
+        tempo=one("tempo", "ratio"),
+        move_ratio=one("holds", "move_ratio"),
+        hold_ratio=one("holds", "hold_ratio"),
+        posture=_numbers(part("posture"), JOINTS, source, "components.posture"),
+        reach=dict(zip(cats, _numbers(part("reach"), cats, source, "components.reach", True),
+                       strict=True)),
+        phase=dict(zip(cats, _numbers(part("phase"), cats, source, "components.phase"),
+                       strict=True)),
+        speed_ratio=one("texture", "speed_ratio"),
+        source=Descriptor(
+            _numbers(gate.get("mean") if isinstance(gate, dict) else None, JOINTS, source,
+                     "components.gating.mean"),
+            _numbers(gate.get("spread") if isinstance(gate, dict) else None, JOINTS, source,
+                     "components.gating.spread")),
+    )
+
+
 def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
     """A transform from its JSON document, validated."""
     sp, amp = _field(doc, "speed", source), _field(doc, "amplitude", source)
     settings_doc = doc.get("settings", {}).get("segmentation", {})
+    comp_doc = doc.get("components")
     try:
         seg = Segmentation(**settings_doc)
+        tempo_source = comp_doc.get("tempo", {}).get("source", "take") \
+            if isinstance(comp_doc, dict) and isinstance(comp_doc.get("tempo"), dict) else "take"
         settings = LearnSettings(seg, amp.get("source", "mean"),
-                                 sp.get("template_period", "longest"))
+                                 sp.get("template_period", "longest"), tempo_source)
     except TypeError as e:
         raise InputError(str(e), source=source, field="settings") from None
     except InputError as e:
@@ -308,13 +395,14 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
         provenance=Provenance(sources, prov.get("styler_version", ""),
                               prov.get("attribution", ""), prov.get("license", ""),
                               prov.get("command", "")),
+        components=_components(comp_doc, source) if comp_doc is not None else None,
     )
 
 
 def read_transform(path: str | Path) -> Transform:
     """Read a transform JSON file."""
     path = Path(path)
-    return transform_from_dict(_read_json(path, TRANSFORM_FORMAT), str(path))
+    return transform_from_dict(_read_json(path, TRANSFORM_FORMAT, TRANSFORM_READS), str(path))
 
 
 def write_transform(t: Transform, path: str | Path) -> Path:

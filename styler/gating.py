@@ -4,7 +4,8 @@ partly on a very different one.
 The source's neutral take is summarised per joint by its time-averaged pose and its spread
 (standard deviation over time): eighteen numbers, no trajectory. A new motion's distance from it
 in a category is the RMS over the category's joints of both differences (rad), and its gate is
-exp(−(d/GATE_SCALE)²): 1 for the same gesture, 0.37 at one GATE_SCALE away. The timing
+F + (1 − F)·exp(−(d/GATE_SCALE)²), F = GATE_FLOOR: 1 for the same gesture, F + 0.37·(1 − F) at
+one GATE_SCALE away, never below F. The timing
 components use the gate of the whole arm (all nine joints).
 """
 
@@ -17,7 +18,13 @@ import numpy as np
 from styler.arm import CATEGORY_INDEX, JOINTS
 
 GATE_SCALE = 0.3
-"""rad: the pose/spread distance at which a transform acts at exp(−1) of its strength."""
+"""rad: the pose/spread distance at which the gate has fallen by exp(−1) toward its floor."""
+
+GATE_FLOOR = 0.25
+"""The least share of its strength a transform keeps on a gesture however different: the
+library's gestures are all far from the dataset's contents (arm gate 0.03-0.4 without a floor),
+where an unfloored gate leaves them almost neutral; on the leave-one-content-out experiment a
+floor of 0.25 costs 0.02 on duration and DTW and gains on speed (docs/validation.md)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,9 +52,13 @@ def distances(a: Descriptor, b: Descriptor) -> dict[str, float]:
     return out
 
 
-def gates(a: Descriptor, b: Descriptor, scale: float = GATE_SCALE) -> dict[str, float]:
-    """exp(−(d/scale)²) per category and for the whole arm ("arm")."""
-    return {k: float(np.exp(-((d / scale) ** 2))) for k, d in distances(a, b).items()}
+def gates(a: Descriptor, b: Descriptor, scale: float | None = None,
+          floor: float | None = None) -> dict[str, float]:
+    """floor + (1 − floor)·exp(−(d/scale)²) per category and for the whole arm ("arm")."""
+    scale = GATE_SCALE if scale is None else scale
+    floor = GATE_FLOOR if floor is None else floor
+    return {k: float(floor + (1 - floor) * np.exp(-((d / scale) ** 2)))
+            for k, d in distances(a, b).items()}
 
 
 def per_joint(gate: dict[str, float]) -> np.ndarray:

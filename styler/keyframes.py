@@ -26,6 +26,10 @@ Fields (version 1):
                     a key does not name keep the previous key's value (the first key's: rest),
                     so a key lists only what it changes. Every key angle must lie inside the
                     joint's range in the arm model, the single source of truth for ranges.
+                    "anchor": true marks a key where the hand meets the world (the cup on the
+                    table, the door): styling passes through that key's pose exactly
+                    (styler.anchors); the compiled trajectory lists the anchored spans
+                    [t, t + hold] in `metadata["anchors"]`.
   boundaries        optional basic-period boundaries, interior times in seconds, increasing;
                     they become `Trajectory.boundaries`.
 
@@ -70,7 +74,7 @@ REST_TOLERANCE = 1e-6
 _FIELDS = ("format", "version", "name", "description", "rate", "interpolation", "keyframes",
            "boundaries")
 _REQUIRED = ("format", "version", "name", "description", "keyframes")
-_KEY_FIELDS = ("t", "pose", "deg", "hold")
+_KEY_FIELDS = ("t", "pose", "deg", "hold", "anchor")
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,7 @@ class Keyframe:
     t: float
     pose: tuple[float, ...]
     hold: float | None = None
+    anchor: bool = False  # styling keeps this pose exactly (contact with the world)
 
     @property
     def until(self) -> float:
@@ -166,6 +171,8 @@ def gesture_spec_to_dict(spec: GestureSpec, arm: Arm | None = None) -> dict[str,
                              if v != p}
         if key.hold is not None:
             entry["hold"] = key.hold
+        if key.anchor:
+            entry["anchor"] = True
         keys.append(entry)
         previous = pose
     doc: dict[str, Any] = {
@@ -204,6 +211,7 @@ def compile_keyframes(spec: GestureSpec, arm: Arm | None = None) -> Trajectory:
             "version": VERSION,
             "interpolation": spec.interpolation,
             "keyframe_times": [k.t for k in spec.keyframes],
+            "anchors": [[k.t, k.until] for k in spec.keyframes if k.anchor],
         },
     )
 
@@ -324,6 +332,9 @@ def _keyframe(raw: Any, where: str, previous: np.ndarray, arm: Arm) -> Keyframe:
         raise InputError("missing required field (the key's time in seconds)", field=f"{where}.t")
     t = _number(raw["t"], f"{where}.t")
     hold = _number(raw["hold"], f"{where}.hold") if "hold" in raw else None
+    anchor = raw.get("anchor", False)
+    if not isinstance(anchor, bool):
+        raise InputError(f"must be true or false, not {_kind(anchor)}", field=f"{where}.anchor")
     if "pose" in raw and "deg" in raw:
         raise InputError("give either 'pose' (radians) or 'deg' (degrees), not both", field=where)
     if "pose" in raw:
@@ -333,7 +344,7 @@ def _keyframe(raw: Any, where: str, previous: np.ndarray, arm: Arm) -> Keyframe:
     else:
         raise InputError("missing required field: give 'pose' (radians or \"rest\") or 'deg'",
                          field=f"{where}.pose")
-    return Keyframe(t=t, pose=tuple(float(v) for v in pose), hold=hold)
+    return Keyframe(t=t, pose=tuple(float(v) for v in pose), hold=hold, anchor=anchor)
 
 
 def _pose(raw: Any, where: str, previous: np.ndarray, arm: Arm, degrees: bool) -> np.ndarray:

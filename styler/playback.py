@@ -6,7 +6,7 @@ Nothing reaches a servo, simulated or real, unless `prepare` returned it with a 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 from styler.arm import Arm, load_arm
@@ -14,7 +14,7 @@ from styler.check import DEFAULT_LIMITS, CheckLimits, Report, check
 from styler.repair import RepairResult, repair
 from styler.speed import SpeedMode
 from styler.trajectory import Trajectory
-from styler.transform import Blend, Transform, style
+from styler.transform import Blend, Method, Transform, style
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +59,8 @@ def prepare(
     limits: CheckLimits = DEFAULT_LIMITS,
     parts: tuple[str, ...] = ("speed", "amplitude"),
     speed_mode: SpeedMode = "ratio",
+    method: Method = "styler",
+    components: Iterable[str] | None = None,
     arm: Arm | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> Prepared:
@@ -68,7 +70,8 @@ def prepare(
     arm = arm or load_arm()
 
     def styled_at(x: float) -> Trajectory:
-        return style(neutral, emotion, x, parts=parts, speed_mode=speed_mode, arm=arm)
+        return style(neutral, emotion, x, parts=parts, speed_mode=speed_mode, method=method,
+                     components=components, arm=arm)
 
     styled = styled_at(intensity)
     report = check(styled, arm, limits=limits)

@@ -41,11 +41,7 @@ def plot_angles(
         if j not in JOINTS:
             raise InputError(f"unknown joint {j!r} (joints: {', '.join(JOINTS)})",
                              field="joints")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     rows = len(joints) * (2 if torque is not None else 1)
     fig, axes = plt.subplots(rows, 1, figsize=(9, 2.6 * rows), sharex=True, squeeze=False)
     shade = styled if styled is not None else neutral
@@ -76,13 +72,32 @@ def plot_angles(
     if title:
         fig.suptitle(title)
     fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def pyplot():
+    """matplotlib.pyplot on the headless Agg backend (imported on first use: it is slow)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | Path) -> Path:
+    """Save a Matplotlib figure as PNG through a temporary file, then rename; closes it."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    from styler.formats import file_mode
+
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, file_mode())
     try:
         fig.savefig(tmp, dpi=110)
         os.replace(tmp, path)
     finally:
-        plt.close(fig)
+        pyplot().close(fig)
         Path(tmp).unlink(missing_ok=True)
     return path

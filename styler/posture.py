@@ -2,8 +2,10 @@
 
 The amplitude transform keeps every period's endpoints, so it never moves the overall posture.
 Learned as the difference of the two takes' time-averaged poses, per joint (grouped by category
-where it is gated); applied as an offset faded in and out with a minimum-jerk ramp over
-`RAMP` of the motion's duration at each end, so the motion still starts and ends where it did.
+where it is gated); applied as an offset faded in over the motion's first basic period and out
+over its last with a minimum-jerk ramp (over at most `RAMP` of the duration when the motion has
+fewer than three periods), so the motion still starts and ends where it did, and in the periods
+between, where the offset is constant, every swing keeps its shape and amplitude exactly.
 """
 
 from __future__ import annotations
@@ -27,13 +29,20 @@ def offset(neutral: tuple[np.ndarray, np.ndarray],
     return mean_pose(*emotional) - mean_pose(*neutral)
 
 
-def ramp(times: np.ndarray) -> np.ndarray:
-    """0 at both ends, 1 in the middle; minimum-jerk fades over RAMP of the duration."""
-    u = (times - times[0]) / (times[-1] - times[0])
-    edge = np.clip(np.minimum(u, 1.0 - u) / RAMP, 0.0, 1.0)
+def ramp(times: np.ndarray, bounds: np.ndarray | None = None) -> np.ndarray:
+    """0 at both ends, 1 in the middle: minimum-jerk fades over the first and last basic
+    period (frame indices `bounds`, first and last frame included), or over RAMP of the
+    duration when there are fewer than three periods."""
+    span = times[-1] - times[0]
+    if bounds is not None and len(bounds) >= 4:
+        rise, fall = times[bounds[1]] - times[0], times[-1] - times[bounds[-2]]
+    else:
+        rise = fall = RAMP * span
+    edge = np.clip(np.minimum((times - times[0]) / rise, (times[-1] - times) / fall), 0.0, 1.0)
     return edge**3 * (10 - 15 * edge + 6 * edge**2)
 
 
-def apply(times: np.ndarray, positions: np.ndarray, shift: np.ndarray) -> np.ndarray:
-    """Positions with `shift` (9,) added, ramped in and out."""
-    return positions + ramp(times)[:, None] * shift[None, :]
+def apply(times: np.ndarray, positions: np.ndarray, shift: np.ndarray,
+          bounds: np.ndarray | None = None) -> np.ndarray:
+    """Positions with `shift` (9,) added, ramped in and out (see `ramp`)."""
+    return positions + ramp(times, bounds)[:, None] * shift[None, :]

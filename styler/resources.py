@@ -3,7 +3,7 @@ installed with the package (`styler_data`)."""
 
 from __future__ import annotations
 
-from importlib import resources
+import importlib.util
 from pathlib import Path
 
 _REPO = Path(__file__).resolve().parent.parent
@@ -14,7 +14,12 @@ def data_dir(name: str) -> Path:
     local = _REPO / name
     if (local / ".styler-data").exists():
         return local
-    return Path(str(resources.files(f"styler_data.{name}")))
+    # styler_data.* are namespace packages (no __init__.py): their location is the spec's search
+    # path (importlib.resources.files would give a MultiplexedPath, not a folder).
+    spec = importlib.util.find_spec(f"styler_data.{name}")
+    if spec is None or not spec.submodule_search_locations:
+        raise FileNotFoundError(f"styler's {name} folder is not installed (reinstall styler)")
+    return Path(next(iter(spec.submodule_search_locations)))
 
 
 def model_path() -> Path:

@@ -2,7 +2,9 @@
 
 Inside [lower + MARGIN + knee, upper − MARGIN − knee] a joint angle passes unchanged; beyond,
 it bends smoothly (C¹, tanh) toward lower + MARGIN or upper − MARGIN, which it never reaches:
-an exaggerated swing flattens against the limit instead of crossing it.
+an exaggerated swing flattens against the limit instead of crossing it. A joint whose motion
+stays inside (lower + MARGIN, upper − MARGIN) is left exactly as it is: saturation only ever
+changes a joint that would otherwise come too close to a limit or leave its range.
 """
 
 from __future__ import annotations
@@ -17,10 +19,13 @@ KNEE = 0.2
 
 
 def limit(positions: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-    """Positions (frames, 9) softly saturated into (lower + MARGIN, upper − MARGIN)."""
+    """Positions (frames, 9) softly saturated into (lower + MARGIN, upper − MARGIN), joint by
+    joint, only for the joints that leave that interval somewhere."""
     lo, hi = lower + MARGIN, upper - MARGIN
+    outside = np.any((positions < lo) | (positions > hi), axis=0)
     knee = np.minimum(KNEE, 0.25 * (hi - lo))
     a, b = lo + knee, hi - knee
     above = b + knee * np.tanh((positions - b) / knee)
     below = a - knee * np.tanh((a - positions) / knee)
-    return np.where(positions > b, above, np.where(positions < a, below, positions))
+    soft = np.where(positions > b, above, np.where(positions < a, below, positions))
+    return np.where(outside[None, :], soft, positions)

@@ -159,7 +159,8 @@ def _equilibrium(arm: Arm, goal: np.ndarray) -> np.ndarray:
     """Pose (9,) where the position servos holding `goal` balance gravity at rest.
 
     Each servo pushes kp·(goal − q), clamped at its force range; it sags until that equals the
-    gravity torque, q = goal − g(q)/kp (a contraction: gravity stiffness is far below kp).
+    gravity torque less any joint spring's, q = goal − (g(q) + k·(q − q_spring))/kp (a
+    contraction: gravity and spring stiffness are far below kp).
     """
     model = arm.model
     act = _actuators(arm)
@@ -168,6 +169,8 @@ def _equilibrium(arm: Arm, goal: np.ndarray) -> np.ndarray:
     data = mujoco.MjData(model)
     qadr, dadr = arm.qpos_index, arm.dof_index
     lo, hi = arm.lower, arm.upper
+    stiffness = model.jnt_stiffness[[model.joint(j).id for j in JOINTS]]
+    rest = model.qpos_spring[qadr]
     q = np.clip(np.asarray(goal, dtype=float), lo, hi)
     for _ in range(EQUILIBRIUM_ITERATIONS):
         data.qpos[qadr] = q
@@ -175,5 +178,6 @@ def _equilibrium(arm: Arm, goal: np.ndarray) -> np.ndarray:
         mujoco.mj_comPos(model, data)
         bias = np.empty(model.nv)
         mujoco.mj_rne(model, data, 0, bias)
-        q = np.clip(goal - np.clip(bias[dadr], -limit, limit) / kp, lo, hi)
+        load = bias[dadr] + stiffness * (q - rest)
+        q = np.clip(goal - np.clip(load, -limit, limit) / kp, lo, hi)
     return q

@@ -15,7 +15,8 @@ pair (`Components`) and each switchable by name (`COMPONENTS`): tempo, holds, po
 phase, texture, gating, saturation (one module each; see there). Ratios enter as powers of the
 weight, offsets and lags in proportion to it; gating multiplies each term's weight by the
 similarity of the new motion to the transform's source, per category. With no component the
-styler method is the paper method, bit for bit.
+styler method is the paper method, bit for bit. With any, a gesture's anchors (poses where the
+hand meets the world, styler.anchors) are kept exactly.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numpy as np
 
 from styler import (
     amplitude,
+    anchors,
     gating,
     holds,
     phase,
@@ -65,9 +67,10 @@ PARTS = ("speed", "amplitude")
 COMPONENTS = ("tempo", "holds", "posture", "reach", "phase", "texture", "gating", "saturation")
 """The components beyond the paper that `style` can add (method "styler")."""
 
-DEFAULT_COMPONENTS = ("tempo", "holds", "posture", "reach", "gating", "saturation")
-"""The components method "styler" applies unless told otherwise (chosen by measurement on the
-leave-one-content-out experiment, docs/validation.md)."""
+DEFAULT_COMPONENTS = ("tempo", "posture", "texture", "gating", "saturation")
+"""The components method "styler" applies unless told otherwise, chosen by measurement on the
+leave-one-content-out experiment (docs/validation.md): holds, reach and phase, alone or added
+to these, did not bring the styled motion closer to the captured emotion there."""
 
 METHODS = ("paper", "styler")
 
@@ -390,12 +393,12 @@ def style(
         ratio = amplitude.blend_ratios([(_gated(t.amplitude_ratio, g), w)
                                         for (t, w), g in zip(blend.terms, gates, strict=True)])
         positions = amplitude.scale(motion.times, positions, bounds, ratio)
-    positions = _spatial(motion.times, positions, blend, gates, chosen)
+    positions = _spatial(motion.times, positions, bounds, blend, gates, chosen)
     shaped = motion.replace(positions=positions)
     timed = "tempo" in chosen or "holds" in chosen
     if "speed" not in parts and not timed:
         out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
-        out = _finish(out, motion, blend, gates, chosen, arm)
+        out = _finish(out, motion, motion.times, blend, gates, chosen, arm)
         return out.resample(rate) if rate else out
     terms = ([speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w * g["arm"])
               for (t, w), g in zip(blend.terms, gates, strict=True)] if "speed" in parts else [])
@@ -413,7 +416,7 @@ def style(
         boundaries=_inner(t0 + new_times, bounds),
         metadata=meta,
     )
-    return _finish(out, motion, blend, gates, chosen, arm)
+    return _finish(out, motion, source, blend, gates, chosen, arm)
 
 
 def _gates(motion: Trajectory, blend: Blend, on: bool) -> list[dict[str, float]]:
@@ -430,7 +433,7 @@ def _gated(ratio: dict[str, float], gate: dict[str, float]) -> dict[str, float]:
     return {c: (r if gate[c] == 1.0 else float(r ** gate[c])) for c, r in ratio.items()}
 
 
-def _spatial(times: np.ndarray, positions: np.ndarray, blend: Blend,
+def _spatial(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray, blend: Blend,
              gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
     """Reach, posture and phase, in that order, on the input's time base."""
     weights = [w * gating.per_joint(g) for (_, w), g in zip(blend.terms, gates, strict=True)]
@@ -441,12 +444,12 @@ def _spatial(times: np.ndarray, positions: np.ndarray, blend: Blend,
         positions = reach.scale(times, positions, np.exp(log_gain))
     if "posture" in chosen:
         shift = sum(wj * c.posture for c, wj in zip(comps, weights, strict=True))
-        positions = posture.apply(times, positions, shift)
+        positions = posture.apply(times, positions, shift, bounds)
     if "phase" in chosen:
         lag = sum(wj * _per_joint(c.phase) for c, wj in zip(comps, weights, strict=True))
         interp = Trajectory(times, positions).spline()
         positions = phase.shift(times, positions, lag, interp)
-    return positions
+    return np.clip(positions, -np.pi, np.pi)  # as amplitude.scale: angles stay angles
 
 
 def _per_joint(by_category: dict[str, float]) -> np.ndarray:
@@ -477,9 +480,10 @@ def _time_gain(times: np.ndarray, speed_profile: np.ndarray, blend: Blend,
     return gain
 
 
-def _finish(out: Trajectory, motion: Trajectory, blend: Blend, gates: list[dict[str, float]],
-            chosen: tuple[str, ...], arm: Arm) -> Trajectory:
-    """Speed texture and saturation on the re-timed motion."""
+def _finish(out: Trajectory, motion: Trajectory, source: np.ndarray, blend: Blend,
+            gates: list[dict[str, float]], chosen: tuple[str, ...], arm: Arm) -> Trajectory:
+    """Speed texture, the gesture's anchors and saturation on the re-timed motion (`source`:
+    the input time each output frame reads from)."""
     positions = out.positions
     if "texture" in chosen:
         ratio = float(np.exp(sum(w * g["arm"] * np.log(t.components.speed_ratio)
@@ -488,6 +492,9 @@ def _finish(out: Trajectory, motion: Trajectory, blend: Blend, gates: list[dict[
         speed_profile = wrist_speed(out, arm)
         sigma = characteristic_time(speed_profile, out.times)
         positions, _ = texture.sharpen(out.times, positions, target, sigma)
+    if chosen and anchors.spans(motion.metadata):
+        positions = anchors.pin(positions, motion.at(source), source,
+                                anchors.spans(motion.metadata))
     if "saturation" in chosen:
         positions = saturation.limit(positions, arm.lower, arm.upper)
     return out if positions is out.positions else out.replace(positions=positions)

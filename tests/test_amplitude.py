@@ -40,11 +40,18 @@ def test_deviation_scales_by_the_ratio(q, bounds, r):
     assert np.allclose(d1, expected, atol=1e-9)
 
 
-def test_chord_is_the_straight_line_between_endpoints():
-    q = np.zeros((5, 9))
-    q[:, 0] = [0.0, 5.0, 2.0, 5.0, 4.0]
-    c = chords(np.linspace(0, 1, 5), q, np.array([0, 2, 4]))
-    assert np.allclose(c[:, 0], [0.0, 1.0, 2.0, 3.0, 4.0])
+def test_chord_passes_the_endpoints_monotone_and_starts_and_ends_at_rest():
+    t = np.linspace(0, 1, 401)
+    q = np.zeros((len(t), 9))
+    q[:, 0] = np.interp(t, [0.0, 0.5, 1.0], [0.0, 2.0, 4.0])
+    bounds = np.array([0, 200, 400])
+    c = chords(t, q, bounds)
+    assert np.allclose(c[bounds, 0], [0.0, 2.0, 4.0])
+    assert np.all(np.diff(c[:, 0]) >= 0)  # no overshoot between monotone endpoints
+    slope = np.gradient(c[:, 0], t)
+    assert abs(slope[0]) < 0.05 and abs(slope[-1]) < 0.05  # leaves and arrives at rest
+    single = chords(t, q, np.array([0, 400]))  # one period: the straight line
+    assert np.allclose(single[:, 0], 4.0 * t)
 
 
 def test_deviation_is_the_euclidean_norm_over_the_category():

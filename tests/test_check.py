@@ -301,15 +301,23 @@ def _sternum_gravity(arm, pose) -> float:
     return abs(model.body_subtreemass[b] * G * lever)
 
 
+def _sternum_spring(arm, pose) -> float:
+    """Backward pull (N·m) of the sternum's counterbalance spring, k·(q − q_spring)."""
+    model = arm.model
+    j = model.joint("sternum_flex")
+    q = pose[J["sternum_flex"]]
+    return float(model.jnt_stiffness[j.id] * (q - model.qpos_spring[j.qposadr[0]]))
+
+
 def test_rms_torque_of_a_gravity_hold(arm):
     leaning = arm.rest_pose()
     leaning[[J["sternum_flex"], J["shoulder_flex"], J["elbow_flex"]]] = [0.6, 1.57, 1.0]
     upright = leaning.copy()
     upright[J["sternum_flex"]] = 0.0
     continuous = _servo(arm, "sternum_flex").continuous_torque
-    hold = _sternum_gravity(arm, leaning)
+    hold = _sternum_gravity(arm, leaning) - _sternum_spring(arm, leaning)
     assert 1.3 * continuous < hold < 0.8 * 0.8 * 10.6  # built to fail RMS, not peak
-    assert _sternum_gravity(arm, upright) < 0.9 * continuous
+    assert abs(_sternum_gravity(arm, upright) - _sternum_spring(arm, upright)) < 0.9 * continuous
     bad = check(_hold(leaning), arm)
     assert bad.kinds == {"rms_torque"}
     (v,) = bad.violations

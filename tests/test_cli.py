@@ -43,13 +43,14 @@ def test_learn_then_apply(takes, capsys):
     assert [s.role for s in t.provenance.sources] == ["neutral", "emotional"]
     assert len(t.provenance.sources[0].sha256) == 64
     code, out, _ = run(["apply", tmp / "slow_t.json", gesture, "-o", tmp / "styled.csv",
-                        "--rate", "50"], capsys)
+                        "--rate", "50", "--method", "paper"], capsys)
     assert code == 0
     styled = read_trajectory(tmp / "styled.csv")
     assert styled.duration == pytest.approx(1.4 * 2.0, rel=0.02)
     assert styled.rate == pytest.approx(50, rel=0.02)
     code, _, _ = run(["apply", tmp / "slow_t.json", gesture, "-o", tmp / "half.json",
-                      "--intensity", "0.5", "--parts", "speed", "--speed-mode", "replace"],
+                      "--intensity", "0.5", "--parts", "speed", "--speed-mode", "replace",
+                      "--method", "paper"],
                      capsys)
     assert code == 0
     half = read_trajectory(tmp / "half.json")

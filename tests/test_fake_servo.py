@@ -70,7 +70,7 @@ def test_ping_replies_model_number_and_firmware():
 
 def test_read_present_position_matches_the_joint_angle():
     host = make()
-    host.wait(0.3)
+    host.wait(2.0)  # the unpowered arm settles (the chest's spring rests it on its back stop)
     q = host.bus.motion.positions()
     for k, servo_id in enumerate(range(1, 10)):
         error, ticks = host.read(servo_id, PRESENT, 4)

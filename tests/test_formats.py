@@ -22,7 +22,7 @@ from styler.formats import (
     write_transform,
 )
 from styler.trajectory import Trajectory
-from styler.transform import Provenance, Source, learn
+from styler.transform import Provenance, Source, learn, style
 
 
 @settings(max_examples=25, deadline=None)
@@ -94,6 +94,21 @@ def test_transform_round_trip(tmp_path):
     assert np.allclose(back.speed_emotional.rho, t.speed_emotional.rho, rtol=1e-5)
     assert back.amplitude_ratio == pytest.approx(t.amplitude_ratio)
     assert back.settings == t.settings
+    c, b = t.components, back.components
+    assert b.tempo == pytest.approx(c.tempo) and b.reach == pytest.approx(c.reach)
+    assert np.allclose(b.posture, c.posture) and np.allclose(b.source.spread, c.source.spread)
+    motion = swing([0.0, 0.5, 1.0, 1.5, 2.0, 2.6])
+    assert np.allclose(style(motion, back).positions, style(motion, t).positions, atol=1e-6)
+    doc = json.loads((tmp_path / "slow.json").read_text())
+    assert doc["version"] == 2
+    old = {k: v for k, v in doc.items() if k != "components"} | {"version": 1}
+    (tmp_path / "v1.json").write_text(json.dumps(old))
+    assert read_transform(tmp_path / "v1.json").components is None  # version 1 still reads
+    doc["components"]["tempo"]["ratio"] = 0
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="ratio") as e:
+        read_transform(tmp_path / "bad.json")
+    assert e.value.field == "components.tempo"
     doc = json.loads((tmp_path / "slow.json").read_text())
     doc["amplitude"]["neutral"]["elbow"] = -1
     (tmp_path / "bad.json").write_text(json.dumps(doc))

@@ -33,6 +33,8 @@ from styler.arm import JOINTS, load_arm  # noqa: E402
 REPO = Path(__file__).resolve().parent.parent
 TORQUE, WATCHDOG, GOAL, PRESENT, HARDWARE_ERROR = 64, 98, 116, 132, 70
 TICKS_PER_RAD = 4096 / (2 * math.pi)
+HW_FAKE = ("-m", "hw.fake")
+STYLER_FAKE_BUS = ("-m", "styler.cli", "fake-bus")  # the same emulator, as users start it
 
 
 def env() -> dict[str, str]:
@@ -55,10 +57,10 @@ class FakeServos:
     """`python -m hw.fake` in another process, with a wire log; plus an SDK port to inspect the
     emulated servos once the code under test has let go of the bus."""
 
-    def __init__(self, tmp: Path, *args: str):
+    def __init__(self, tmp: Path, *args: str, command: tuple[str, ...] = HW_FAKE):
         self.wire_log = tmp / f"wire{time.monotonic_ns()}.jsonl"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "hw.fake", "--log", str(self.wire_log), *args], cwd=REPO,
+            [sys.executable, *command, "--log", str(self.wire_log), *args], cwd=REPO,
             env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.path = self.proc.stdout.readline().strip()
         assert self.path.startswith("/dev/"), self.proc.stderr.read()
@@ -84,6 +86,14 @@ class FakeServos:
             if timeouts == 3:
                 return None
         raise AssertionError(f"no clean reply from ID {servo_id}")
+
+    def hold(self, ids=range(1, 10)) -> None:
+        """Torque on for these servos, holding where they are, so that the limp emulated arm
+        does not slump onto the table while a command starts up. A servo left out keeps the
+        timing of its faults: they count from its torque first on, by the command."""
+        port, ph = self.sdk()
+        for servo_id in ids:
+            ph.write1ByteTxRx(port, servo_id, TORQUE, 1)  # lands even if the reply is garbled
 
     def registers(self, address: int, size: int, ids=range(1, 10)) -> dict[int, int | None]:
         return {i: self.read(i, address, size) for i in ids}
@@ -133,13 +143,13 @@ class FakeServos:
         self.proc.stderr.close()
 
 
-def fake_servos(tmp_path: Path):
+def fake_servos(tmp_path: Path, command: tuple[str, ...] = HW_FAKE):
     """Fixture body: a starter of fresh fake buses (`fake("--fault", "drop=3@1")`), all stopped
     at teardown. Each test file wraps it in its own `fake` fixture."""
     started: list[FakeServos] = []
 
     def start(*args: str) -> FakeServos:
-        server = FakeServos(tmp_path, *args)
+        server = FakeServos(tmp_path, *args, command=command)
         started.append(server)
         return server
 

@@ -1,13 +1,10 @@
-"""hw.stream end to end against the fake bus in another process: what reaches the wire, the
-joint ranges, every fault's safe state, Ctrl-C, SIGINT/SIGKILL of the command, refusals."""
+"""hw.stream against the fake bus in another process: what reaches the wire, the joint ranges,
+Ctrl-C, refusals. The `styler play --hw` command itself, with every fault and signal, is in
+test_cli_hw.py; both share the helpers here."""
 
 from __future__ import annotations
 
 import json
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -17,12 +14,9 @@ pytest.importorskip("dynamixel_sdk")
 
 from test_hw_bus import (
     GOAL,
-    REPO,
     TICKS_PER_RAD,
     TORQUE,
-    WATCHDOG,
     config_with,
-    env,
     fake_servos,
     limit_ticks,
     ticks,
@@ -59,12 +53,23 @@ def there_and_back(changes: dict[int, float], duration: float = 1.2) -> Trajecto
                       metadata={"name": "there and back"})
 
 
-@pytest.fixture(scope="module")
-def motion() -> Trajectory:
+def small_raise() -> Trajectory:
     """A small sideways raise with a forearm turn, 1.2 s, that passes the physics check."""
     traj = there_and_back({ABD: 0.3, PRON: 0.4})
     assert check(traj).feasible
     return traj
+
+
+@pytest.fixture(scope="module")
+def motion() -> Trajectory:
+    return small_raise()
+
+
+def sideways_fling() -> Trajectory:
+    """A 0.3 s fling of the arm sideways by 1.5 rad: far beyond the servos, never feasible."""
+    rest = load_arm().rest_pose()
+    t = np.linspace(0.0, 0.3, 31)
+    return Trajectory(t, rest + np.outer(np.sin(np.pi * t / 0.6) ** 2, np.eye(9)[ABD]) * 1.5)
 
 
 def run_log(path: Path) -> tuple[list[dict], dict]:
@@ -77,27 +82,25 @@ def in_order(write: dict[int, int]) -> list[int]:
     return [write[i] for i in IDS]
 
 
-def wait_for_phase(path: Path, phase: str, proc: subprocess.Popen, timeout: float = 30) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if path.exists() and f'"phase": "{phase}"' in path.read_text():
-            return
-        if proc.poll() is not None:
-            raise AssertionError(f"exited {proc.returncode}: {proc.communicate()}")
-        time.sleep(0.02)
-    raise AssertionError(f"no {phase} cycle within {timeout} s")
-
-
 def assert_still(bus_process, ids) -> None:
     first, second = bus_process.settled_positions(ids)
     for i in ids:
         assert abs(first[i] - second[i]) <= 2, (i, first[i], second[i])
 
 
-def hold_now(bus_process) -> None:
-    """Torque on, holding, so the emulated arm does not sag while a command starts up."""
-    with Bus(default_config(), bus_process.path):
-        pass
+def assert_on_rate_grid(play: list[dict], trajectory: Trajectory, rate: float,
+                        skipped: int) -> None:
+    """The play phase's logged goals are the trajectory at k/rate, from 0 to its end (the last
+    one at the very end; slots skipped after an overrun aside), converted to ticks within one
+    tick."""
+    t = np.array([c["t"] for c in play])
+    k = t[:-1] * rate
+    np.testing.assert_allclose(k, np.round(k), atol=1e-6)
+    assert np.all(np.diff(np.round(k)) >= 1) and 0 < t[-1] - t[-2] <= 1 / rate + 1e-9
+    assert len(play) + skipped >= round(trajectory.duration * rate) + 1
+    assert t[0] == 0.0 and t[-1] == pytest.approx(trajectory.duration)
+    goals = np.array([c["goal"] for c in play])
+    assert np.abs(goals - ticks(trajectory.at(trajectory.times[0] + t))).max() <= 1
 
 
 # ---- what reaches the wire ------------------------------------------------------------------
@@ -117,14 +120,7 @@ def test_streamed_goals_are_the_checked_trajectory_on_the_rate_grid(fake, tmp_pa
 
     # the motion itself: goal k = trajectory at k/rate, from 0 to the end, within a tick
     play = [c for c in cycles if c["phase"] == "play"]
-    t = np.array([c["t"] for c in play])
-    k = t * RATE
-    np.testing.assert_allclose(k, np.round(k), atol=1e-6)
-    assert np.all(np.diff(np.round(k)) >= 1)
-    assert len(play) + result.skipped >= round(motion.duration * RATE) + 1
-    assert t[0] == 0.0 and t[-1] == pytest.approx(motion.duration)
-    goals = np.array([c["goal"] for c in play])
-    assert np.abs(goals - ticks(motion.at(t))).max() <= 1
+    assert_on_rate_grid(play, motion, RATE, result.skipped)
 
     # the soft start began where the arm was and crept to the first pose
     soft = np.array([c["goal"] for c in cycles if c["phase"] == "soft_start"])
@@ -158,66 +154,7 @@ def test_no_goal_ever_leaves_the_joint_ranges_even_for_a_motion_beyond_them(fake
     assert set(bus_process.registers(TORQUE, 1).values()) == {0}
 
 
-# ---- faults ---------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("args, kind, words, silent, limp", [
-    (("--fault", "drop=3@1.0"), "no_reply",
-     ("ID 3 (shoulder_flex) stopped answering", "the other servos holding position",
-      "bus watchdog stops it within 200 ms"), {3}, set()),
-    (("--fault", "overload=4@1.0"), "hardware_error",
-     ("ID 4 (shoulder_abd) reports a hardware error: overload", "the other servos holding "
-      "position", "ID 4 (shoulder_abd): torque off by its own shutdown"), set(), {4}),
-    (("--fault", "corrupt=0.4", "--seed", "1"), "corrupt",
-     ("read cycles in a row failed", "all servos holding position"), set(), set()),
-], ids=["drop", "overload", "corrupt"])
-def test_fault_ends_in_the_stated_safe_state_within_the_period(fake, tmp_path, motion, args,
-                                                                 kind, words, silent, limp):
-    bus_process = fake(*args)
-    log = tmp_path / "run.jsonl"
-    result = play_hw(motion, bus_process.path, log=log)
-    assert (result.completed, result.exit_status, result.fault) == (False, 1, kind)
-    assert result.safe_state == "hold"
-    assert result.reason.startswith("stopped: ") and "\n" not in result.reason
-    for w in words:
-        assert w in result.reason
-    cycles, summary = run_log(log)
-    assert cycles[-1]["fault"] == kind and summary["reason"] == result.reason
-    # the next goal write after the faulty cycle is the hold (goal = present), and the last
-    writes = bus_process.goal_writes()
-    assert len(writes) == result.cycles + 1
-    answering = [i for i in IDS if i not in silent]
-    hold = dict(zip(IDS, result.final_goal, strict=True))
-    assert writes[-1] == {i: hold[i] for i in answering}
-    torque = bus_process.registers(TORQUE, 1)
-    goal = bus_process.registers(GOAL, 4, answering)
-    for i in IDS:
-        expected_torque = None if i in silent else 0 if i in limp else 1
-        assert torque[i] == expected_torque, (i, torque[i])
-    assert goal == {i: hold[i] for i in answering}
-    assert_still(bus_process, [i for i in answering if i not in limp])
-
-
-def test_tracking_error_beyond_the_limit_turns_torque_off_when_configured(fake, tmp_path,
-                                                                          motion):
-    toml = tmp_path / "arm.toml"
-    text = (REPO / "hw" / "arm9.toml").read_text()
-    toml.write_text(text.replace('safe_state = "hold"', 'safe_state = "torque_off"')
-                    .replace("tracking_error_limit = 0.35", "tracking_error_limit = 0.03"))
-    bus_process = fake()
-    log = tmp_path / "run.jsonl"
-    result = play_hw(motion, bus_process.path, config_path=toml, log=log)
-    assert (result.exit_status, result.fault, result.safe_state) == (1, "tracking", "torque_off")
-    assert "exceeds 0.030 rad" in result.reason and "torque off on all servos" in result.reason
-    cycles, _ = run_log(log)
-    errors = [[e for e in c["error"] if e is not None] for c in cycles]
-    assert max(errors[-1]) > 0.03 and all(max(e) <= 0.03 for e in errors[:-1])
-    assert set(bus_process.registers(TORQUE, 1).values()) == {0}
-    # torque off came right after the faulty cycle's goals: no goal after it
-    wire = bus_process.wire()
-    last_goal = max(i for i, e in enumerate(wire) if e.get("addr") == GOAL)
-    off = [i for i, e in enumerate(wire) if e.get("addr") == TORQUE and e["inst"] == "sync_write"]
-    assert off and off[0] > last_goal
+# ---- Ctrl-C -----------------------------------------------------------------------------------
 
 
 def test_ctrl_c_holds_position_then_reports_130(fake, motion):
@@ -236,59 +173,11 @@ def test_ctrl_c_holds_position_then_reports_130(fake, motion):
     assert_still(bus_process, IDS)
 
 
-# ---- the command in another process ---------------------------------------------------------
-
-
-def start_command(bus_process, tmp_path: Path, motion: Trajectory):
-    path = tmp_path / "motion.json"
-    write_trajectory(motion, path)
-    log = tmp_path / "run.jsonl"
-    hold_now(bus_process)
-    proc = subprocess.Popen([sys.executable, "-m", "hw.cli", "play", "neutral", str(path),
-                             "--port", bus_process.path, "--log", str(log)], cwd=REPO,
-                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    wait_for_phase(log, "play", proc)
-    return proc, log
-
-
-@pytest.mark.parametrize("sig, status, words", [
-    (signal.SIGINT, 130, "stopped: interrupted (Ctrl-C)"),
-    (signal.SIGTERM, 143, "stopped: terminated (SIGTERM)"),
-], ids=["sigint", "sigterm"])
-def test_signal_to_the_command_holds_position_then_exits(fake, tmp_path, motion, sig, status,
-                                                         words):
-    bus_process = fake()
-    proc, log = start_command(bus_process, tmp_path, motion)
-    proc.send_signal(sig)
-    out, err = proc.communicate(timeout=30)
-    assert proc.returncode == status, err
-    assert words in out and "all servos holding position" in out
-    _, summary = run_log(log)
-    assert summary["exit_status"] == status and summary["safe_state"] == "hold"
-    assert set(bus_process.registers(TORQUE, 1).values()) == {1}
-    assert bus_process.registers(GOAL, 4) == dict(zip(IDS, summary["final_goal"], strict=True))
-
-
-def test_host_killed_mid_stream_leaves_the_servos_stopped_by_their_watchdog(fake, tmp_path,
-                                                                           motion):
-    bus_process = fake()
-    proc, _ = start_command(bus_process, tmp_path, motion)
-    proc.kill()
-    proc.communicate(timeout=10)
-    time.sleep(0.6)  # 3 × the 200 ms watchdog, without a packet that would feed it
-    assert set(bus_process.registers(WATCHDOG, 1).values()) == {0xFF}
-    assert set(bus_process.registers(TORQUE, 1).values()) == {1}
-    assert_still(bus_process, IDS)
-
-
 # ---- refusals -------------------------------------------------------------------------------
 
 
 def test_motions_that_are_not_checked_feasible_are_refused_before_the_bus():
-    rest = load_arm().rest_pose()
-    t = np.linspace(0.0, 0.3, 31)
-    fling = Trajectory(t, rest + np.outer(np.sin(np.pi * t / 0.6) ** 2, np.eye(9)[ABD]) * 1.5)
+    fling = sideways_fling()
     with pytest.raises(Refused, match="physics check"):
         play_hw(fling, "/dev/no-such-port")
     prepared = prepare(fling, None)
@@ -314,9 +203,7 @@ def test_soft_start_from_outside_the_joint_ranges_is_refused_and_nothing_moves(f
 
 def test_play_command_refuses_an_infeasible_motion_and_names_a_bad_port(tmp_path, motion,
                                                                          capsys):
-    rest = load_arm().rest_pose()
-    t = np.linspace(0.0, 0.3, 31)
-    fling = Trajectory(t, rest + np.outer(np.sin(np.pi * t / 0.6) ** 2, np.eye(9)[ABD]) * 1.5)
+    fling = sideways_fling()
     write_trajectory(fling, tmp_path / "fling.json")
     write_trajectory(motion, tmp_path / "fine.json")
     port = str(tmp_path / "no-such-port")

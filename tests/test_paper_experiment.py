@@ -22,27 +22,39 @@ from styler.transform import learn, style
 
 @pytest.fixture(scope="module")
 def cases():
-    return evaluate.run(mocap_dir())
+    """Every leave-one-content-out case, styled the paper's way and styler's default way."""
+    variants = {k: evaluate.VARIANTS[k] for k in ("paper", "default")}
+    return evaluate.by_variant(evaluate.run(mocap_dir(), variants=variants))
 
 
 def test_every_emotion_present_in_two_contents_is_evaluated(cases):
-    emotions = {c.emotion for c in cases}
+    paper = cases["paper"]
+    emotions = {c.emotion for c in paper}
     assert {"angry", "sad", "happy", "tired", "proud", "not-confident", "active",
             "elderly"} <= emotions
-    assert all(c.source != c.target for c in cases)  # never tested on the content learned from
-    assert all(np.isfinite(list(c.styled.values())).all() for c in cases)
+    assert all(c.source != c.target for c in paper)  # never tested on the content learned from
+    assert all(np.isfinite(list(c.styled.values())).all() for c in paper)
+    assert len(cases["default"]) == len(paper)
 
 
-def test_transfer_brings_the_wrist_speed_closer(cases):
-    r = evaluate.ratios(cases)
-    print("\n" + evaluate.table(cases))
+def test_the_paper_method_brings_the_wrist_speed_closer(cases):
+    r = evaluate.ratios(cases["paper"])
+    print("\n" + evaluate.table(cases["paper"]))
     assert r["wrist_speed"] < 1.0
+
+
+def test_the_default_beats_the_paper_on_every_overall_ratio_and_stays_in_range(cases):
+    paper, default = (evaluate.ratios(cases[k]) for k in ("paper", "default"))
+    for metric in ("duration", "wrist_speed", "amplitude", "dtw"):
+        assert default[metric] < paper[metric], metric
+    assert default["duration"] < 1 and default["dtw"] < 1
+    assert not any(c.out_of_range for c in cases["default"])
 
 
 def test_speed_part_alone_moves_the_tempo_toward_the_capture():
     data = mocap_dir()
     cases = evaluate.run(data, emotions=["sad", "tired", "old", "elderly"],
-                         style_kwargs={"parts": ("speed",)})
+                         variants={"speed": {"parts": ("speed",), "method": "paper"}})
     r = evaluate.ratios(cases)
     assert r["mean_speed"] < 1.0 and r["wrist_speed"] < 1.0
 
@@ -52,7 +64,7 @@ def test_a_take_paired_with_itself_is_the_identity_on_real_data():
     take = import_bvh(next(data.rglob("dataset-1_bye_normal_*.bvh")))
     other = import_bvh(next(data.rglob("dataset-1_byebye_normal_*.bvh")))
     same = learn(take, take, name="same")
-    out = style(other, same)
+    out = style(other, same, method="paper")
     assert out.duration == pytest.approx(other.duration, rel=1e-6)
     assert np.abs(out.at(other.times) - other.positions).max() < 1e-3
 
@@ -64,7 +76,7 @@ def test_amplitude_moves_each_category_the_learned_way():
     for emotion in ("sad", "angry"):
         t = learn(neutral, import_bvh(next(data.rglob(f"dataset-1_bye_{emotion}_*.bvh"))),
                   name=emotion)
-        out = style(target, t, parts=("amplitude",))
+        out = style(target, t, parts=("amplitude",), method="paper")
         before = evaluate.amplitudes(target, evaluate.load_arm(), t.settings.segmentation)
         after = evaluate.amplitudes(out, evaluate.load_arm(), t.settings.segmentation)
         for k, (c, r) in enumerate(t.amplitude_ratio.items()):

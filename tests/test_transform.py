@@ -10,7 +10,15 @@ from styler import amplitude
 from styler.arm import CATEGORIES
 from styler.errors import InputError
 from styler.periods import segment
-from styler.transform import MAX_INTENSITY, Blend, learn, parse_blend, style
+from styler.transform import (
+    COMPONENTS,
+    MAX_INTENSITY,
+    METHODS,
+    Blend,
+    learn,
+    parse_blend,
+    style,
+)
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 
@@ -27,28 +35,33 @@ def slowdown():
     return learn(swing(KEYS), swing([1.5 * t for t in KEYS]), name="slow")
 
 
-def test_intensity_zero_returns_the_input():
+@pytest.mark.parametrize("method", METHODS)
+def test_intensity_zero_returns_the_input(method):
     motion = target_motion()
-    out = style(motion, learn(swing(KEYS), swing([2 * t for t in KEYS]), name="x"), 0.0)
+    out = style(motion, learn(swing(KEYS), swing([2 * t for t in KEYS]), name="x"), 0.0,
+                method=method)
     assert np.array_equal(out.times, motion.times)
     assert np.array_equal(out.positions, motion.positions)
 
 
-def test_transform_of_a_motion_with_itself_is_the_identity():
+@pytest.mark.parametrize("method", METHODS)
+def test_transform_of_a_motion_with_itself_is_the_identity(method):
     motion = target_motion()
     same = learn(swing(KEYS), swing(KEYS), name="same")
     assert same.duration_ratio == pytest.approx(1.0)
     assert all(r == pytest.approx(1.0) for r in same.amplitude_ratio.values())
-    out = style(motion, same)
+    out = style(motion, same, method=method, components=COMPONENTS if method == "styler"
+                else None)
     assert out.duration == pytest.approx(motion.duration, abs=1e-9)
     assert np.abs(out.at(motion.times) - motion.positions).max() < 1e-6
 
 
 def test_slowdown_is_learned_and_applied(slowdown):
     assert slowdown.duration_ratio == pytest.approx(1.5, rel=0.02)
-    assert all(r == pytest.approx(1.0, abs=0.02) for r in slowdown.amplitude_ratio.values())
+    # boundaries fall on whole frames (231 vs 346.5): a few percent on small deviations
+    assert all(r == pytest.approx(1.0, abs=0.04) for r in slowdown.amplitude_ratio.values())
     motion = target_motion()
-    out = style(motion, slowdown)
+    out = style(motion, slowdown, method="paper")
     assert out.duration == pytest.approx(1.5 * motion.duration, rel=0.02)
     # the same path, only later: joint angles at 1.5 t equal the input at t
     assert np.abs(out.at(1.5 * motion.times) - motion.positions).max() < 0.02
@@ -70,7 +83,7 @@ def test_amplitude_ratio_exactly_as_built():
 def test_styled_keeps_period_endpoints():
     motion = target_motion()
     wide = learn(swing(KEYS), swing([0.7 * t for t in KEYS]), name="fast")
-    out = style(motion, wide, 1.0, parts=("amplitude",))
+    out = style(motion, wide, 1.0, parts=("amplitude",), method="paper")
     bounds = segment(motion)
     assert np.allclose(out.positions[bounds], motion.positions[bounds])
     styled = style(motion, wide)
@@ -82,7 +95,7 @@ def test_styled_keeps_period_endpoints():
 @given(st.floats(0.0, MAX_INTENSITY))
 def test_intensity_scales_the_tempo_as_a_power(slowdown, w):
     motion = target_motion()
-    out = style(motion, slowdown, w, parts=("speed",))
+    out = style(motion, slowdown, w, parts=("speed",), method="paper")
     assert out.duration == pytest.approx(motion.duration * slowdown.duration_ratio**w, rel=1e-6)
 
 

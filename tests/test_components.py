@@ -1,0 +1,164 @@
+"""The components beyond the paper, each on a synthetic pair whose effect is known exactly, and
+the rule that switching them all off is the paper's method."""
+
+import numpy as np
+import pytest
+from conftest import keyed_motion, swing
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from styler import gating, holds, phase, posture, reach, saturation, texture
+from styler.arm import CATEGORY_INDEX, JOINTS, load_arm
+from styler.periods import wrist_speed
+from styler.trajectory import Trajectory
+from styler.transform import learn, style
+
+KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
+ELBOW, STERNUM = JOINTS.index("elbow_flex"), JOINTS.index("sternum_flex")
+
+
+def shifted(motion: Trajectory, joint: int, offset: float) -> Trajectory:
+    """The motion with one joint offset by a constant."""
+    q = motion.positions.copy()
+    q[:, joint] += offset
+    return motion.replace(positions=q)
+
+
+def only(component: str, motion: Trajectory, transform, **kw) -> Trajectory:
+    return style(motion, transform, method="styler", components=[component], **kw)
+
+
+def test_no_component_is_the_paper_method():
+    t = learn(swing(KEYS), swing([1.4 * k for k in KEYS]), name="slow")
+    motion = keyed_motion([{}, {"shoulder_flex": 1.0, "elbow_flex": 0.8}, {}], [0.0, 1.1, 2.4])
+    paper = style(motion, t, method="paper")
+    none = style(motion, t, method="styler", components=[])
+    assert np.array_equal(paper.times, none.times)
+    assert np.array_equal(paper.positions, none.positions)
+    assert none.metadata["styled"]["method"] == "paper"
+
+
+def test_tempo_of_a_pure_slowdown_is_exact():
+    t = learn(swing(KEYS), swing([1.5 * k for k in KEYS]), name="slow")
+    assert t.components.tempo == pytest.approx(1.5, rel=1e-6)
+    other = keyed_motion([{}, {"shoulder_flex": 0.7}, {}], [0.0, 0.9, 2.0])
+    out = only("tempo", other, t)
+    assert out.duration == pytest.approx(1.5 * other.duration, rel=1e-6)
+    assert only("tempo", other, t, intensity=0.5).duration == pytest.approx(
+        1.5**0.5 * other.duration, rel=1e-6)
+
+
+def test_a_hold_is_timed_on_its_own():
+    """The emotional take holds twice as long at the top and moves at the same pace."""
+    up = {"shoulder_flex": 0.9, "elbow_flex": 1.0}
+    neutral = keyed_motion([{}, up, up, {}], [0.0, 1.0, 1.5, 2.5])
+    emotional = keyed_motion([{}, up, up, {}], [0.0, 1.0, 2.0, 3.0])
+    t = learn(neutral, emotional, name="lingering")
+    c = t.components
+    assert c.move_ratio == pytest.approx(1.0, abs=0.05)
+    assert c.hold_ratio == pytest.approx(2.0, rel=0.15)
+    out = only("holds", neutral, t, parts=())
+    before, after, wanted = (holds.timing(wrist_speed(m), m.times)
+                             for m in (neutral, out, emotional))
+    assert after.held == pytest.approx(wanted.held, rel=0.1)  # the hold doubled
+    assert after.moving == pytest.approx(before.moving, rel=0.1)  # the moves did not
+
+
+def test_posture_of_a_pure_offset_is_exact_and_ramped():
+    motion = swing(KEYS)
+    t = learn(motion, shifted(motion, STERNUM, 0.15), name="slump")
+    assert t.components.posture[STERNUM] == pytest.approx(0.15, abs=1e-9)
+    assert np.allclose(np.delete(t.components.posture, STERNUM), 0, atol=1e-9)
+    out = only("posture", motion, t, parts=())
+    delta = out.positions - motion.positions
+    assert np.allclose(delta[[0, -1]], 0)  # starts and ends where it did
+    assert delta[len(delta) // 2, STERNUM] == pytest.approx(0.15)
+    assert np.allclose(np.delete(delta, STERNUM, axis=1), 0)
+
+
+def test_phase_of_a_pure_lag_is_learned_and_applied():
+    """The wrist moves 0.2 s behind the shoulder in the emotional take, in step in the neutral."""
+    times = np.linspace(0, 4, 401)
+    bump = lambda t: np.exp(-((t - 2.0) / 0.35) ** 2)  # noqa: E731
+    rest = load_arm().rest_pose()
+
+    def take(lag: float) -> Trajectory:
+        q = np.tile(rest, (len(times), 1))
+        q[:, JOINTS.index("shoulder_flex")] += 0.8 * bump(times)
+        for j in CATEGORY_INDEX["wrist"]:
+            q[:, j] += 0.3 * bump(times - lag)
+        return Trajectory(times, q)
+
+    t = learn(take(0.0), take(0.2), name="lagging")
+    assert t.components.phase["wrist"] == pytest.approx(0.2 / 4.0, abs=1 / 30 / 4 + 1e-9)
+    out = only("phase", take(0.0), t, parts=())
+    wrist = CATEGORY_INDEX["wrist"][0]
+    assert out.times[np.argmax(out.positions[:, wrist])] == pytest.approx(2.2, abs=0.05)
+
+
+def test_reach_scales_the_whole_take_excursion():
+    motion = swing(KEYS)
+    rest = motion.positions[0]
+    wide = motion.replace(positions=rest + 1.5 * (motion.positions - rest))
+    t = learn(motion, wide, name="wide")
+    for c in ("shoulder", "elbow", "wrist"):
+        assert t.components.reach[c] == pytest.approx(1.5, rel=1e-6)
+    out = only("reach", motion, t, parts=())
+    assert np.allclose(out.positions, wide.positions, atol=1e-9)
+
+
+def test_texture_reaches_the_learned_speed_where_it_can():
+    motion = swing(KEYS)
+    rng = np.random.default_rng(0)
+    wobbly = motion.positions + 0.02 * np.sin(2 * np.pi * 3 * motion.times)[:, None] \
+        * rng.uniform(0.5, 1, 9)
+    for ratio in (1.2, 0.9):
+        target = texture.mean_speed(motion.times, wobbly) * ratio
+        out, gain = texture.sharpen(motion.times, wobbly, target, 0.3)
+        assert (gain > 1) == (ratio > 1)
+        assert texture.mean_speed(motion.times, out) == pytest.approx(target, rel=0.03)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-4.0, 4.0), st.floats(0.1, 3.0))
+def test_saturation_never_leaves_the_range_and_spares_joints_inside(centre, swing_size):
+    arm = load_arm()
+    u = np.linspace(0, 2 * np.pi, 200)
+    q = np.tile(arm.rest_pose(), (len(u), 1))
+    q[:, ELBOW] = centre + swing_size * np.sin(u)
+    out = saturation.limit(q, arm.lower, arm.upper)
+    assert np.all(out >= arm.lower) and np.all(out <= arm.upper)
+    assert np.array_equal(np.delete(out, ELBOW, axis=1), np.delete(q, ELBOW, axis=1))
+    assert np.all(np.diff(out[:, ELBOW]) * np.diff(q[:, ELBOW]) >= -1e-12)  # order kept
+
+
+def test_gating_is_one_on_the_learned_gesture_and_floors_far_from_it():
+    motion = swing(KEYS)
+    d = gating.describe(motion.times, motion.positions)
+    assert set(gating.gates(d, d).values()) == {1.0}
+    far = shifted(motion, ELBOW, 3.0)
+    g = gating.gates(d, gating.describe(far.times, far.positions))
+    assert g["elbow"] == pytest.approx(gating.GATE_FLOOR, abs=1e-6)
+    assert g["sternum"] == 1.0
+    assert gating.GATE_FLOOR < g["arm"] < 1.0
+
+
+def test_gating_scales_a_component_by_the_similarity():
+    motion = swing(KEYS)
+    t = learn(motion, shifted(motion, STERNUM, 0.15), name="slump")
+    other = shifted(motion, ELBOW, 0.3)
+    gate = gating.gates(t.components.source, gating.describe(other.times, other.positions))
+    out = style(other, t, method="styler", components=["posture", "gating"], parts=())
+    mid = len(out) // 2
+    change = out.positions[mid, STERNUM] - other.positions[mid, STERNUM]
+    assert change == pytest.approx(0.15 * gate["sternum"])
+
+
+def test_module_helpers_agree_with_their_definitions():
+    motion = swing(KEYS)
+    held_mask = holds.held(np.zeros(len(motion)), motion.times)
+    assert held_mask.all()  # a still wrist holds throughout
+    assert posture.ramp(motion.times)[[0, -1]].tolist() == [0.0, 0.0]
+    still = reach.spreads(motion.times, np.tile(motion.positions[0], (len(motion), 1)))
+    assert max(still.values()) < 1e-12
+    assert phase.lags(motion.times, motion.positions)["shoulder"] == 0.0
