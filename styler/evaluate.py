@@ -251,8 +251,8 @@ def figure(cases: Sequence[Case], path: str | Path) -> Path:
 
 
 def report(cases: Sequence[Case], figure_name: str | None = None) -> str:
-    """The Markdown report: how it was measured, the variants' summary, the per-emotion tables
-    of the paper's method and the default, and every case of the default."""
+    """The Markdown report: how it was measured, the variants' summary, each variant's
+    per-emotion table, and every case of the default."""
     groups = by_variant(cases)
     first = next(iter(groups.values()), [])
     lines = [
@@ -285,9 +285,8 @@ def report(cases: Sequence[Case], figure_name: str | None = None) -> str:
     ]
     if figure_name:
         lines += [f"![overall ratios per variant]({figure_name})", ""]
-    for name in ("paper", "default"):
-        if name in groups:
-            lines += [f"## Per emotion: {name}", "", table(groups[name]), ""]
+    for name, group in groups.items():
+        lines += [f"## Per emotion: {name}", "", table(group), ""]
     shown = groups.get("default") or next(iter(groups.values()), [])
     lines += [
         "## Cases" + (" (default)" if "default" in groups else ""),
