@@ -371,8 +371,8 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
     comp_doc = doc.get("components")
     try:
         seg = Segmentation(**settings_doc)
-        tempo_source = comp_doc.get("tempo", {}).get("source", "take") \
-            if isinstance(comp_doc, dict) and isinstance(comp_doc.get("tempo"), dict) else "take"
+        tempo_source = comp_doc.get("tempo", {}).get("source", "both") \
+            if isinstance(comp_doc, dict) and isinstance(comp_doc.get("tempo"), dict) else "both"
         settings = LearnSettings(seg, amp.get("source", "mean"),
                                  sp.get("template_period", "longest"), tempo_source)
     except TypeError as e:

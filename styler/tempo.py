@@ -1,8 +1,15 @@
-"""Robust tempo: the emotional/neutral time ratio of a whole take pair.
+"""Robust tempo: the emotional/neutral time ratio of a take pair, from every period.
 
 The paper takes the duration ratio of one (the longest) basic period, which is often a different
-phase of the action in the two takes. The whole take's ratio T_E/T_N, or the one of the span the
-neutral take moves in matched to the emotional take by dynamic time warping, uses every period.
+phase of the action in the two takes. Estimates that use every period (`TempoSource`):
+  take     the whole takes' ratio T_E/T_N: counts repetitions too (an excited take that waves
+           five times more is "slower"), which a transform of a fixed gesture cannot copy;
+  periods  the ratio of the mean basic-period durations (T_E/n_E)/(T_N/n_N): free of the
+           repetition count, but only as good as the two segmentations;
+  both     (default) their geometric mean: the two fail in unrelated ways, and on the
+           leave-one-content-out experiment it beat either alone on speed and amplitude
+           (duration error 0.96 vs 0.93 for take alone, docs/validation.md);
+  matched  the neutral take's moving span against the emotional span DTW matches to it.
 """
 
 from __future__ import annotations
@@ -17,12 +24,24 @@ from styler.trajectory import Trajectory
 TEMPO_CAP = 4.0
 """Largest time ratio (and inverse) learned from a pair."""
 
-TempoSource = Literal["take", "matched"]
+TempoSource = Literal["both", "take", "periods", "matched"]
 
 
 def take_ratio(neutral: Trajectory, emotional: Trajectory) -> float:
     """T_E/T_N of the whole takes, within [1/TEMPO_CAP, TEMPO_CAP]."""
     return float(np.clip(emotional.duration / neutral.duration, 1 / TEMPO_CAP, TEMPO_CAP))
+
+
+def ratio(neutral: Trajectory, emotional: Trajectory, periods: tuple[int, int],
+          source: TempoSource = "both") -> float:
+    """The tempo by `source` ("take", "periods" or "both"; see above), within the caps;
+    `periods` are the numbers of basic periods of the neutral and the emotional take."""
+    take = take_ratio(neutral, emotional)
+    if source == "take":
+        return take
+    per = float(np.clip(take * max(periods[0], 1) / max(periods[1], 1), 1 / TEMPO_CAP,
+                        TEMPO_CAP))
+    return per if source == "periods" else float(np.sqrt(take * per))
 
 
 def matched_ratio(neutral: Trajectory, emotional: Trajectory, moving: np.ndarray) -> float:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import re
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -93,12 +93,12 @@ class LearnSettings:
     segmentation: Segmentation = Segmentation()
     amplitude_source: AmplitudeSource = "mean"  # mean of d over all periods, or the longest one
     template_period: TemplatePeriod = "matched"
-    tempo_source: tempo.TempoSource = "take"  # whole-take ratio, or the DTW-matched moving span
+    tempo_source: tempo.TempoSource = "both"  # see styler.tempo
 
     def __post_init__(self) -> None:
-        if self.tempo_source not in ("take", "matched"):
-            raise InputError(f"unknown tempo source {self.tempo_source!r}; use take or matched",
-                             field="tempo_source")
+        if self.tempo_source not in get_args(tempo.TempoSource):
+            raise InputError(f"unknown tempo source {self.tempo_source!r}; use "
+                             f"{', '.join(get_args(tempo.TempoSource))}", field="tempo_source")
         if self.amplitude_source not in ("mean", "longest"):
             raise InputError(f"unknown amplitude source {self.amplitude_source!r}; use mean or "
                              "longest", field="amplitude_source")
@@ -142,15 +142,17 @@ class Components:
 
 
 def learn_components(neutral: Trajectory, emotional: Trajectory, speeds: tuple[np.ndarray, ...],
-                     source: tempo.TempoSource = "take") -> Components:
-    """The components' parameters from a pair; `speeds` are the takes' wrist speeds per frame."""
+                     source: tempo.TempoSource = "both",
+                     periods: tuple[int, int] = (1, 1)) -> Components:
+    """The components' parameters from a pair; `speeds` are the takes' wrist speeds per frame,
+    `periods` their numbers of basic periods."""
     timing = [holds.timing(v, t.times) for v, t in zip(speeds, (neutral, emotional),
                                                         strict=True)]
     move, hold = holds.ratios(*timing)
     if source == "matched":
         ratio = tempo.matched_ratio(neutral, emotional, ~holds.held(speeds[0], neutral.times))
     else:
-        ratio = tempo.take_ratio(neutral, emotional)
+        ratio = tempo.ratio(neutral, emotional, periods, source)
     lag_n, lag_e = (phase.lags(t.times, t.positions) for t in (neutral, emotional))
     v_n, v_e = (texture.mean_speed(t.times, t.positions) for t in (neutral, emotional))
     return Components(
@@ -275,11 +277,12 @@ def learn(
     arm = arm or load_arm()
     seg = settings.segmentation
     templates, amps = [], []
-    spans, speeds = [], []
+    spans, speeds, periods = [], [], []
     for take in (neutral, emotional):
         path = wrist_path(take, arm, seg.smoothing)
         speeds.append(wrist_speed(take, arm, seg.smoothing, path))
         bounds = segment(take, arm, seg, path=path)
+        periods.append(len(bounds) - 1)
         if spans and settings.template_period == "matched":
             a, b = matched_period(neutral, take, bounds, *spans[0])
         else:
@@ -301,7 +304,8 @@ def learn(
         settings=settings,
         provenance=provenance,
         description=description,
-        components=learn_components(neutral, emotional, tuple(speeds), settings.tempo_source),
+        components=learn_components(neutral, emotional, tuple(speeds), settings.tempo_source,
+                                    tuple(periods)),
     )
 
 

@@ -11,7 +11,7 @@ from styler import gating, holds, phase, posture, reach, saturation, texture
 from styler.arm import CATEGORY_INDEX, JOINTS, load_arm
 from styler.periods import wrist_speed
 from styler.trajectory import Trajectory
-from styler.transform import learn, style
+from styler.transform import LearnSettings, learn, style
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 ELBOW, STERNUM = JOINTS.index("elbow_flex"), JOINTS.index("sternum_flex")
@@ -40,12 +40,29 @@ def test_no_component_is_the_paper_method():
 
 def test_tempo_of_a_pure_slowdown_is_exact():
     t = learn(swing(KEYS), swing([1.5 * k for k in KEYS]), name="slow")
-    assert t.components.tempo == pytest.approx(1.5, rel=1e-6)
+    assert t.components.tempo == pytest.approx(1.5, rel=1e-6)  # both estimates agree here
     other = keyed_motion([{}, {"shoulder_flex": 0.7}, {}], [0.0, 0.9, 2.0])
     out = only("tempo", other, t)
     assert out.duration == pytest.approx(1.5 * other.duration, rel=1e-6)
     assert only("tempo", other, t, intensity=0.5).duration == pytest.approx(
         1.5**0.5 * other.duration, rel=1e-6)
+
+
+def test_tempo_from_periods_ignores_the_number_of_repetitions():
+    """The emotional take waves twice as often at the same pace: twice the duration, the same
+    period length. `take` reads 2, `periods` 1, `both` (the default) their geometric mean."""
+    up = {"shoulder_flex": 0.9, "elbow_flex": 1.2}
+    out = {**up, "elbow_flex": 0.6}
+    neutral = keyed_motion([{}, up, out, up, {}], [0.0, 0.6, 1.1, 1.6, 2.2])
+    twice = keyed_motion([{}, up, out, up, out, up, out, up, {}],
+                         [0.0, 0.6, 1.1, 1.6, 2.1, 2.6, 3.1, 3.6, 4.2])
+    ratios = {source: learn(neutral, twice, name="more",
+                            settings=LearnSettings(tempo_source=source)).components.tempo
+              for source in ("take", "periods", "both")}
+    assert ratios["take"] == pytest.approx(twice.duration / neutral.duration)
+    # 8 periods in 4.2 s against 4 in 2.2 s: the same strokes, only the rest moves are not doubled
+    assert ratios["periods"] == pytest.approx((4.2 / 8) / (2.2 / 4), rel=1e-6)
+    assert ratios["both"] == pytest.approx(np.sqrt(ratios["take"] * ratios["periods"]))
 
 
 def test_a_hold_is_timed_on_its_own():
