@@ -28,9 +28,11 @@ from dynamixel_sdk import (
     PacketHandler,
     PortHandler,
 )
+from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
 from hw import units
 from hw.config import ArmConfig
+from hw.fake.protocol import crc16
 from styler.errors import InputError
 from styler.servos import SERVO_BY_MODEL_NUMBER, SERVOS
 
@@ -140,6 +142,15 @@ class _Port(PortHandler):
         return data
 
 
+class _PacketHandler(Protocol2PacketHandler):
+    """dynamixel-sdk's Protocol 2.0 packet handler with a faster CRC: the SDK's rebuilds its
+    256-entry table and walks the bytes one by one in Python on every call, a large share of
+    the host's time per cycle at 4 Mbps. Same CRC, same packets."""
+
+    def updateCRC(self, crc_accum, data_blk_ptr, data_blk_size):  # the SDK's name
+        return crc16(bytes(data_blk_ptr[:data_blk_size]), crc_accum)
+
+
 @dataclass(frozen=True)
 class Connection:
     """An open port with its packet handler, and what was noticed while opening it."""
@@ -175,7 +186,7 @@ def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connecti
         latency_ms = PTY_LATENCY_MS if pty else (measured if measured is not None
                                                  else SDK_LATENCY_MS)
     port.latency_ms = latency_ms
-    return Connection(port, PacketHandler(2.0), path, baud, latency_ms, tuple(warnings))
+    return Connection(port, _PacketHandler(), path, baud, latency_ms, tuple(warnings))
 
 
 def _field(eeprom: bytes, address: int, size: int) -> int:
@@ -611,7 +622,7 @@ class Bus:
         if not header:
             group.failure, group.failed_id = "corrupt", ids[0]
             return group
-        crc = c.ph.updateCRC(0, packet, 8)
+        crc = crc16(packet[:8])
         at = 8
         for servo_id in ids:
             if at == len(packet) and result != COMM_SUCCESS:
@@ -620,10 +631,10 @@ class Bus:
             segment = packet[at:at + step]
             if len(segment) < step or segment[1] != servo_id:
                 break
-            crc = c.ph.updateCRC(crc, segment, length + 2)
+            crc = crc16(segment[:-2], crc)
             if crc != segment[-2] | segment[-1] << 8:
                 break
-            crc = c.ph.updateCRC(crc, segment[-2:], 2)
+            crc = crc16(segment[-2:], crc)
             group.errors[servo_id] = segment[0]
             group.data[servo_id] = segment[2:2 + length]
             at += step

@@ -458,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "(e.g. docs/validation.md)")
     p.add_argument("--variants", default="all", type=_variants,
                    help="comma-separated variants to compare (default all: paper, "
-                   "paper + each component, default)")
+                   "paper+COMPONENT for each component, default)")
 
     p = command("matrix", "check every gesture × emotion at intensities 0.5, 1 and 1.5",
                 cmd_matrix)

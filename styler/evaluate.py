@@ -39,7 +39,7 @@ DTW_RATE = 15.0  # Hz at which DTW compares sequences (cost grows with the squar
 
 VARIANTS: dict[str, dict] = {
     "paper": {"method": "paper"},
-    **{f"paper + {c}": {"method": "styler", "components": [c]} for c in COMPONENTS},
+    **{f"paper+{c}": {"method": "styler", "components": [c]} for c in COMPONENTS},
     "default": {"method": "styler"},
 }
 """The ways of styling `styler evaluate` compares: name -> keyword arguments of `style`."""
@@ -276,7 +276,7 @@ def report(cases: Sequence[Case], figure_name: str | None = None) -> str:
         "",
         "## Variants",
         "",
-        "`paper` is the faithful method (`--method paper`); `paper + X` adds one component "
+        "`paper` is the faithful method (`--method paper`); `paper+X` adds one component "
         "beyond the paper; `default` is styler's default method "
         f"(components: {', '.join(DEFAULT_COMPONENTS)}).",
         "",

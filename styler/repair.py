@@ -3,8 +3,9 @@
 Slowing by k (time scaled by k about the start) keeps the emotional timing profile, divides
 inertial torque by k², damping-side losses and speeds by k, and leaves gravity and the path
 unchanged: it fixes speed, dynamic torque and tracking violations, never a joint limit or a
-collision, nor a gravity-bound torque. Those need a smaller intensity, found by bisection on the
-caller's `style_fn(intensity)`. Every returned trajectory is the exact object that passed the
+collision, nor a gravity-bound torque. Those need a smaller intensity, searched on the caller's
+`style_fn(intensity)` by a coarse descending scan refined by bisection, since feasibility need
+not be monotone in intensity. Every returned trajectory is the exact object that passed the
 check.
 """
 
@@ -22,6 +23,9 @@ from styler.trajectory import Trajectory
 PATH_KINDS = frozenset({"limit", "collision"})
 """Violations of the path itself, which no retiming changes (unless found on the simulated
 arm's path, which lags differently at another speed)."""
+
+SCAN_LEVELS = 10
+"""Intensities tried from the top before bisecting: intensity·(1 − j/SCAN_LEVELS), j = 1…10."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +73,7 @@ def repair(
     intensity: float = 1.0,
     max_slowdown: float = 4.0,
     tolerance: float = 0.01,
+    as_is_margin: float = 0.05,
     progress: Callable[[int], None] | None = None,
 ) -> RepairResult:
     """Make `trajectory` (styled at `intensity`) feasible with as little change as possible.
@@ -78,13 +83,23 @@ def repair(
        `tolerance` (k·(1 − tolerance) fails), unless a path violation or a check at
        `max_slowdown` shows that slowing cannot help.
     3. Else, with `style_fn`, the largest intensity in [0, intensity] that passes with some
-       k ≤ max_slowdown (bisection to `tolerance`·intensity), then the smallest k for it.
+       k ≤ max_slowdown, then the smallest k for it. Feasibility need not be monotone in
+       intensity (a component gating on, a collision the path grazes at one amplitude only), so
+       the intensities intensity·(1 − j/SCAN_LEVELS) are tried from the top down, and the
+       bracket between the first that passes and the level above it is bisected to
+       `tolerance`·intensity. Missed at worst: intensities that pass only on an interval lying
+       between two scan levels above the first that passes, or above a failing band inside the
+       bracket (the answer is then a lower boundary of that bracket).
+       If that intensity needs k > 1, a lower one that passes at the original speed is preferred
+       when it is at most min(`as_is_margin`, k − 1)·intensity lower: losing a fraction f of the
+       requested intensity counts as the same change as slowing down by 1 + f, and no more than
+       `as_is_margin` of the intensity is given up to keep the tempo (0 turns this off).
     4. Else not feasible: no trajectory.
     `progress`, if given, is called with the number of checks run after each check.
     """
     arm = arm or load_arm()
     for name, value, low in (("max_slowdown", max_slowdown, 1.0), ("tolerance", tolerance, 0.0),
-                             ("intensity", intensity, 0.0)):
+                             ("intensity", intensity, 0.0), ("as_is_margin", as_is_margin, 0.0)):
         if not (math.isfinite(value) and value >= low) or (name == "tolerance" and value <= 0):
             raise InputError(f"{value:g} out of range", field=name)
     search = _Search(arm, limits, max_slowdown, tolerance, progress=progress)
@@ -107,39 +122,91 @@ def repair(
                             cannot + "; no style function to lower the intensity",
                             search.checks)
 
-    neutral = style_fn(0.0)
-    if not search.passes(neutral):
+    found = _largest_intensity(search, style_fn, float(intensity), as_is_margin)
+    if found is None:
         return RepairResult(False, None, 1.0, asked, None, original, original,
                             cannot + "; even intensity 0 (the neutral motion) is infeasible",
                             search.checks)
-    lo, hi, best = 0.0, float(intensity), neutral
-    while hi - lo > tolerance * intensity:
-        mid = 0.5 * (lo + hi)
-        candidate = style_fn(mid)
-        if search.passes(candidate):
-            lo, best = mid, candidate
-        else:
-            hi = mid
-    first = search.check(best)
-    if first.feasible:
-        k, fixed, report = 1.0, best, first
-    else:
-        found = search.slowest_needed(best, first)
-        if found is None:  # feasibility was not monotone in k; report honestly
-            return RepairResult(False, None, 1.0, asked, None, original, original,
-                                cannot + f"; intensity {lo:.3f} passed once but not again",
-                                search.checks)
-        k, fixed, report = found
-    change = f"intensity {intensity:.3f} → {lo:.3f}" + (f", slowed down {k:.3f}×" if k > 1
-                                                         else "")
-    return RepairResult(True, fixed, k, asked, lo, report, original, f"{cannot}; {change}",
+    x, k, fixed, report = found
+    change = f"intensity {intensity:.3f} → {x:.3f}" + (f", slowed down {k:.3f}×" if k > 1
+                                                        else "")
+    return RepairResult(True, fixed, k, asked, x, report, original, f"{cannot}; {change}",
                         search.checks)
+
+
+def _largest_intensity(
+    search: _Search, style_fn: Callable[[float], Trajectory], intensity: float, margin: float
+) -> tuple[float, float, Trajectory, Report] | None:
+    """Step 3 of `repair` (intensity, k, trajectory, report), or None when nothing passes."""
+    probes: list[_Probe] = []
+
+    def probe(x: float, slow: bool = True) -> _Probe:
+        found = search.probe(x, style_fn(x), slow=slow)
+        probes.append(found)
+        return found
+
+    levels = dict.fromkeys(intensity * (1 - j / SCAN_LEVELS) for j in range(1, SCAN_LEVELS + 1))
+    top, best = intensity, None  # `top` fails (the requested intensity, or the level above)
+    for x in levels:  # down to exactly 0, each once (all 0 when intensity is)
+        best = probe(x)
+        if best.passes:
+            break
+        top = x
+    if best is None or not best.passes:
+        return None
+    while top - best.intensity > search.tolerance * intensity:
+        candidate = probe(0.5 * (best.intensity + top))
+        if candidate.passes:
+            best = candidate
+        else:
+            top = candidate.intensity
+    if best.as_is:
+        return best.intensity, 1.0, best.trajectory, best.report
+    slowest = search.slowest_needed(best.trajectory, best.report, best.slow)
+    assert slowest is not None  # it passed slowed down by max_slowdown, and that check stands
+    k, fixed, report = slowest
+    floor = max(0.0, best.intensity - min(margin, k - 1.0) * intensity)
+    if floor >= best.intensity:
+        return best.intensity, k, fixed, report
+    as_is = max((p for p in probes if p.as_is and p.intensity >= floor),
+                key=lambda p: p.intensity, default=None)
+    if as_is is None:
+        as_is = probe(floor, slow=False)
+        if not as_is.as_is:
+            return best.intensity, k, fixed, report
+    ceiling = min(p.intensity for p in probes if not p.as_is and p.intensity > as_is.intensity)
+    while ceiling - as_is.intensity > search.tolerance * intensity:
+        candidate = probe(0.5 * (as_is.intensity + ceiling), slow=False)
+        if candidate.as_is:
+            as_is = candidate
+        else:
+            ceiling = candidate.intensity
+    return as_is.intensity, 1.0, as_is.trajectory, as_is.report
 
 
 def format_repair(result: RepairResult) -> str:
     """One line on what changed (or why nothing works)."""
     verdict = "repaired" if result.feasible else "cannot repair"
     return f"{verdict}: {result.reason} ({result.checks} checks)"
+
+
+@dataclass(frozen=True, eq=False)
+class _Probe:
+    """One intensity tried: its check as it is and, if run, at the maximal slow-down."""
+
+    intensity: float
+    trajectory: Trajectory
+    report: Report
+    slow: tuple[Trajectory, Report] | None
+
+    @property
+    def as_is(self) -> bool:
+        return self.report.feasible
+
+    @property
+    def passes(self) -> bool:
+        """Feasible as it is or slowed down by at most max_slowdown."""
+        return self.as_is or (self.slow is not None and self.slow[1].feasible)
 
 
 @dataclass
@@ -160,24 +227,29 @@ class _Search:
             self.progress(self.checks)
         return report
 
-    def passes(self, trajectory: Trajectory) -> bool:
-        """Feasible as it is or slowed down by at most max_slowdown."""
+    def probe(self, intensity: float, trajectory: Trajectory, slow: bool = True) -> _Probe:
+        """Check as it is and, if that fails, `slow` and slowing can help, at max_slowdown."""
         report = self.check(trajectory)
-        if report.feasible:
-            return True
-        if _on_path(report) or self.max_slowdown <= 1.0:
-            return False
-        return self.check(slowed(trajectory, self.max_slowdown)).feasible
+        at_max = None
+        if slow and not report.feasible and not _on_path(report) and self.max_slowdown > 1.0:
+            slowest = slowed(trajectory, self.max_slowdown)
+            at_max = slowest, self.check(slowest)
+        return _Probe(intensity, trajectory, report, at_max)
 
     def slowest_needed(
-        self, trajectory: Trajectory, report: Report
+        self, trajectory: Trajectory, report: Report,
+        at_max: tuple[Trajectory, Report] | None = None,
     ) -> tuple[float, Trajectory, Report] | None:
-        """Smallest feasible k (with its trajectory and report) for an infeasible trajectory."""
+        """Smallest feasible k (with its trajectory and report) for an infeasible trajectory.
+
+        `at_max`, if given, is the trajectory slowed down by max_slowdown and its check."""
         if _on_path(report) or self.max_slowdown <= 1.0:
             return None
         hi = self.max_slowdown
-        best = slowed(trajectory, hi)
-        best_report = self.check(best)
+        if at_max is None:
+            best = slowed(trajectory, hi)
+            at_max = best, self.check(best)
+        best, best_report = at_max
         if not best_report.feasible:
             return None
         lo = 1.0

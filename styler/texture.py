@@ -15,8 +15,8 @@ from scipy.ndimage import gaussian_filter1d
 GAIN_CAP = 2.0
 """Largest detail gain (and inverse)."""
 
-GAINS = np.geomspace(1 / GAIN_CAP, GAIN_CAP, 81)
-"""The gains searched."""
+COARSE = 17
+"""Gains tried first (log-spaced over the whole range); as many again refine the best."""
 
 
 def mean_speed(times: np.ndarray, positions: np.ndarray) -> float:
@@ -33,8 +33,15 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
         return positions, 1.0
     low = gaussian_filter1d(positions, sigma / step, axis=0, mode="nearest")
     detail = positions - low
-    v_low, v_detail = (np.gradient(x, times, axis=0) for x in (low, detail))
-    speeds = np.abs(v_low[None] + GAINS[:, None, None] * v_detail[None]).mean(axis=(1, 2))
-    miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(GAINS))  # ties: the gentler gain
-    gain = float(GAINS[int(np.argmin(miss))])
+    v_low, v_detail = (np.gradient(x, times, axis=0).ravel() for x in (low, detail))
+
+    def best(gains: np.ndarray) -> int:
+        speeds = np.abs(v_low[None] + gains[:, None] * v_detail[None]).mean(axis=1)
+        miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
+        return int(np.argmin(miss))
+
+    coarse = np.geomspace(1 / GAIN_CAP, GAIN_CAP, COARSE)
+    k = best(coarse)
+    fine = np.geomspace(coarse[max(k - 1, 0)], coarse[min(k + 1, COARSE - 1)], COARSE)
+    gain = float(fine[best(fine)])
     return low + gain * detail, gain

@@ -392,6 +392,7 @@ def style(
     speed_profile = wrist_speed(motion, arm, seg.smoothing, path)
     bounds = segment(motion, arm, seg, path=path)
     gates = _gates(motion, blend, "gating" in chosen)
+    tau_c = characteristic_time(speed_profile, motion.times)
     positions = motion.positions
     if "amplitude" in parts:
         ratio = amplitude.blend_ratios([(_gated(t.amplitude_ratio, g), w)
@@ -402,11 +403,10 @@ def style(
     timed = "tempo" in chosen or "holds" in chosen
     if "speed" not in parts and not timed:
         out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
-        out = _finish(out, motion, motion.times, blend, gates, chosen, arm)
+        out = _finish(out, motion, motion.times, tau_c, blend, gates, chosen, arm)
         return out.resample(rate) if rate else out
     terms = ([speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w * g["arm"])
               for (t, w), g in zip(blend.terms, gates, strict=True)] if "speed" in parts else [])
-    tau_c = characteristic_time(speed_profile, motion.times)
     duration, gain = (1.0, _time_gain(motion.times, speed_profile, blend, gates, chosen)) \
         if timed else (None, None)
     out_times, source, new_times = speed.correspondence(
@@ -420,7 +420,7 @@ def style(
         boundaries=_inner(t0 + new_times, bounds),
         metadata=meta,
     )
-    return _finish(out, motion, source, blend, gates, chosen, arm)
+    return _finish(out, motion, source, tau_c, blend, gates, chosen, arm)
 
 
 def _gates(motion: Trajectory, blend: Blend, on: bool) -> list[dict[str, float]]:
@@ -484,17 +484,17 @@ def _time_gain(times: np.ndarray, speed_profile: np.ndarray, blend: Blend,
     return gain
 
 
-def _finish(out: Trajectory, motion: Trajectory, source: np.ndarray, blend: Blend,
-            gates: list[dict[str, float]], chosen: tuple[str, ...], arm: Arm) -> Trajectory:
+def _finish(out: Trajectory, motion: Trajectory, source: np.ndarray, tau_c: float,
+            blend: Blend, gates: list[dict[str, float]], chosen: tuple[str, ...],
+            arm: Arm) -> Trajectory:
     """Speed texture, the gesture's anchors and saturation on the re-timed motion (`source`:
-    the input time each output frame reads from)."""
+    the input time each output frame reads from; `tau_c`: the input's characteristic time)."""
     positions = out.positions
     if "texture" in chosen:
         ratio = float(np.exp(sum(w * g["arm"] * np.log(t.components.speed_ratio)
                                  for (t, w), g in zip(blend.terms, gates, strict=True))))
         target = ratio * texture.mean_speed(motion.times, motion.positions)
-        speed_profile = wrist_speed(out, arm)
-        sigma = characteristic_time(speed_profile, out.times)
+        sigma = tau_c * out.duration / motion.duration  # the input's τc, re-timed
         positions, _ = texture.sharpen(out.times, positions, target, sigma)
     if chosen and anchors.spans(motion.metadata):
         positions = anchors.pin(positions, motion.at(source), source,

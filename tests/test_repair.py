@@ -97,6 +97,62 @@ def test_limit_needs_a_lower_intensity(arm):
     assert "path" in result.reason
 
 
+def test_non_monotone_feasibility_finds_the_largest_intensity(arm):
+    """Feasible up to x* = (upper − 0.02 − 0.8)/0.5 ≈ 0.96 except in a band around 0.5 (say a
+    component gating on there): plain bisection on [0, 1] tries 0.5 first and settles near 0.45;
+    the descending scan passes at 0.9 and refines up to x*."""
+    pronation = _pronation(0.8, 0.5)
+
+    def style(intensity: float):
+        return pronation(1.2 if 0.45 < intensity < 0.55 else intensity)
+
+    upper = arm.upper[J["wrist_pron"]]
+    expected = (upper - 0.02 - 0.8) / 0.5
+    assert 0.9 < expected < 1.0 and not check(style(0.5), arm, limits=FAST).feasible
+    result = repair(style(1.0), style, arm=arm, limits=FAST, tolerance=TOL)
+    assert result.feasible and result.slowdown == 1.0
+    assert expected - TOL <= result.intensity <= expected
+    assert check(result.trajectory, arm, limits=FAST).feasible
+    assert result.checks <= 12  # the scan stops at the first level that passes
+
+
+def _tempo_gated(arm):
+    """Pronation up to 0.8 + 0.5·x (past the limit above x* ≈ 0.96), in 3 s up to x1 = 0.93 and
+    twice as fast above (a tempo component gating on), which a speed cap of 2 rad/s allows only
+    slowed down about 1.5×."""
+    pronation = _pronation(0.8, 0.5)
+    limits = CheckLimits(simulate=False, velocity_limit=2.0)
+    x1, x_star = 0.93, (arm.upper[J["wrist_pron"]] - 0.02 - 0.8) / 0.5
+
+    def style(intensity: float):
+        traj = pronation(intensity)
+        return traj if intensity <= x1 else traj.replace(times=traj.times / 2)
+
+    assert check(style(x1), arm, limits=limits).feasible
+    assert not check(style(x1 + TOL / 2), arm, limits=limits).feasible
+    return style, limits, x1, x_star
+
+
+def test_a_slightly_lower_intensity_at_the_original_speed_is_preferred(arm):
+    """x* needs a 1.5× slow-down; x1 is 3 % lower at the original speed: less change."""
+    style, limits, x1, _x_star = _tempo_gated(arm)
+    result = repair(style(1.0), style, arm=arm, limits=limits, tolerance=TOL)
+    assert result.feasible and result.slowdown == 1.0
+    assert x1 - TOL <= result.intensity <= x1
+    assert check(result.trajectory, arm, limits=limits).feasible
+    assert "slowed down" not in result.reason.split(";")[-1]
+
+
+def test_without_the_margin_the_largest_intensity_is_slowed_down(arm):
+    style, limits, _x1, x_star = _tempo_gated(arm)
+    result = repair(style(1.0), style, arm=arm, limits=limits, tolerance=TOL, as_is_margin=0.0)
+    assert result.feasible and 1.4 < result.slowdown < 1.7
+    assert x_star - TOL <= result.intensity <= x_star
+    assert check(result.trajectory, arm, limits=limits).feasible
+    assert not check(slowed(style(result.intensity), result.slowdown * (1 - TOL)), arm,
+                     limits=limits).feasible
+
+
 def test_gravity_bound_rms_needs_a_lower_intensity(arm):
     """Leaning forward with the arm out loads sternum_flex with gravity beyond its continuous
     rating; slowing leaves gravity as it is, so only less lean helps."""
@@ -139,5 +195,7 @@ def test_bad_arguments(arm):
         repair(traj, arm=arm, max_slowdown=0.5)
     with pytest.raises(InputError):
         repair(traj, arm=arm, tolerance=0.0)
+    with pytest.raises(InputError):
+        repair(traj, arm=arm, as_is_margin=-0.1)
     with pytest.raises(InputError):
         slowed(traj, -1.0)

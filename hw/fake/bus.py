@@ -133,16 +133,18 @@ class FakeBus:
             self.tick(now)
             return []
         self.tick(now, refresh=_needs_present_values(packet))
-        listeners = self._listening(now)
-        for servo in listeners:
-            if packet.id in (servo.id, p.BROADCAST_ID):
-                servo.heard(now)
         by_id: dict[int, VirtualServo] = {}
-        for servo in listeners:
-            by_id.setdefault(servo.id, servo)
+        target = packet.id
+        for servo in self._listening(now):
+            servo_id = servo.id
+            if target == servo_id or target == p.BROADCAST_ID:
+                servo.heard(now)
+            by_id.setdefault(servo_id, servo)
         replies = self._dispatch(packet, by_id, now)
         self._sync(now)
-        return [self._maybe_corrupt(r) for r in replies]
+        if self.faults.corrupt > 0:
+            replies = [self._maybe_corrupt(r) for r in replies]
+        return replies
 
     def _maybe_corrupt(self, reply: Reply) -> Reply:
         if self.faults.corrupt <= 0 or self.rng.random() >= self.faults.corrupt:

@@ -8,8 +8,11 @@ not emulated: reading them returns zeros, writing them is an access error.
 
 from __future__ import annotations
 
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache, cached_property
+from itertools import pairwise
 
 from styler.servos import SERVOS, Servo
 
@@ -72,6 +75,9 @@ _COMMON: dict[int, tuple[str, int, str, int | None, int | None]] = {
     144: ("present_input_voltage", 2, "R", None, None),
     146: ("present_temperature", 1, "R", None, None),
 }
+
+_FORMATS = {1: "B", 2: "H", 4: "I"}
+"""struct codes of unsigned items by size (lower case for signed)."""
 
 _SIGNED = {"homing_offset", "goal_pwm", "goal_current", "goal_velocity", "present_pwm",
            "present_current", "present_velocity", "present_position", "velocity_trajectory",
@@ -172,6 +178,31 @@ class ControlTable:
     def layout(self) -> dict[str, tuple[int, int, int, bool]]:
         """name → (address, end, size, signed), for fast memory access."""
         return {i.name: (i.address, i.end, i.size, i.signed) for i in self.items}
+
+    @cached_property
+    def codecs(self) -> dict[str, tuple[int, Callable, Callable, int]]:
+        """name → (address, unpack_from, pack_into, mask): reads the item (signed where it is)
+        from a buffer, writes an unsigned value (mask it first: the value modulo the size)."""
+        out = {}
+        for i in self.items:
+            read = struct.Struct("<" + _FORMATS[i.size].lower() if i.signed else
+                                 "<" + _FORMATS[i.size])
+            write = struct.Struct("<" + _FORMATS[i.size])
+            out[i.name] = (i.address, read.unpack_from, write.pack_into, (1 << 8 * i.size) - 1)
+        return out
+
+    def packer(self, names: tuple[str, ...]) -> tuple[int, Callable]:
+        """(address, pack_into) writing unsigned values into consecutive items at once."""
+        items = [self[n] for n in names]
+        if any(a.end != b.address for a, b in pairwise(items)):
+            raise ValueError(f"items not adjacent: {names}")
+        fmt = "<" + "".join(_FORMATS[i.size] for i in items)
+        return items[0].address, struct.Struct(fmt).pack_into
+
+    @cached_property
+    def spans(self) -> dict[tuple[int, int], object]:
+        """A memo for the servos of this model: (address, length) → what a write there covers."""
+        return {}
 
     @cached_property
     def _by_address(self) -> dict[int, Item]:

@@ -81,16 +81,23 @@ class ArmMotion:
         self.tau_cmd = np.zeros(n)
         self._plain = True
         self._changed = False
+        self._drives: list[Drive | None] = [None] * n
+        self._feedback: list[Feedback] | None = None
+        self._frame = [(int(s), int(o), float(lo), float(hi)) for s, o, lo, hi in zip(
+            self.direction, self.offset, self.lower, self.upper, strict=True)]
 
     def set_drive(self, k: int, drive: Drive) -> None:
         """Take joint k's servo command (register units) into the model."""
-        s, o, servo = int(self.direction[k]), int(self.offset[k]), self.servos[k]
+        last, self._drives[k] = self._drives[k], drive
+        self._set_target(k, drive.position)
+        if last is not None and last[:2] == drive[:2] and last[3:] == drive[3:]:
+            return  # only the goal moved (the streaming case): nothing else to recompute
+        s, servo = int(self.direction[k]), self.servos[k]
         if drive.torque and not self.torque[k]:
             self.ref[k], self.ref_vel[k] = self.data.qpos[self._q[k]], 0.0
+            self._feedback = None
         self.torque[k] = drive.torque
         self.mode[k] = drive.mode
-        angle = s * (drive.position - units.CENTRE - o) / units.TICKS_PER_RAD
-        self.target[k] = min(max(angle, self.lower[k]), self.upper[k])
         pv, pa = drive.profile_velocity, drive.profile_acceleration
         free = drive.stopped
         self.vmax[k] = pv * units.RAD_S_PER_VELOCITY_UNIT if pv > 0 and not free else math.inf
@@ -112,6 +119,11 @@ class ArmMotion:
         self.tau_cmd[k] = min(max(tau, -limit), limit)
         self._changed = True
 
+    def _set_target(self, k: int, position: int) -> None:
+        s, o, lower, upper = self._frame[k]
+        angle = s * (position - units.CENTRE - o) / units.TICKS_PER_RAD
+        self.target[k] = min(max(angle, lower), upper)
+
     def _update_plain(self) -> None:
         self._plain = not (np.any(self.mode == VELOCITY_CONTROL) or np.any(self._torque_mode())
                            or np.isfinite(self.vmax).any() or np.isfinite(self.amax).any()
@@ -132,6 +144,7 @@ class ArmMotion:
         for _ in range(steps):
             self._step()
         self.time += steps * self.dt
+        self._feedback = None
 
     def _step(self) -> None:
         q = self.data.qpos[self._q]
@@ -180,7 +193,13 @@ class ArmMotion:
         return self.data.actuator_force + self.data.qfrc_applied[self._v]
 
     def feedback(self) -> list[Feedback]:
-        """Every joint's present values in its servo's register units (encoder frame)."""
+        """Every joint's present values in its servo's register units (encoder frame); the same
+        list until the model next steps (do not modify it)."""
+        if self._feedback is None:
+            self._feedback = self._compute_feedback()
+        return self._feedback
+
+    def _compute_feedback(self) -> list[Feedback]:
         s, o = self.direction, self.offset
         q = self.data.qpos[self._q]
         w = self.data.qvel[self._v]

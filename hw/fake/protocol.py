@@ -8,6 +8,7 @@ of times, so feeding any input finishes in time linear in its length.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -48,19 +49,53 @@ def _crc_table() -> tuple[int, ...]:
 _CRC_TABLE = _crc_table()
 
 
+def _crc_pair_table() -> list[int]:
+    """The CRC register after two bytes, indexed by (register ^ the two bytes), in the byte
+    order of a native 16-bit word so that `memoryview.cast("H")` can feed it."""
+    table = _CRC_TABLE
+    # two zero bytes through a register x: linear in x, so G(hi·256 + lo) = G(hi·256) ^ G(lo),
+    # where G(lo) is the byte table's entry and G(hi·256) takes both look-ups
+    high = [((table[hi] << 8) & 0xFFFF) ^ table[table[hi] >> 8] for hi in range(256)]
+    pairs = [h ^ g for h in high for g in table]
+    if sys.byteorder == "big":
+        return pairs
+    swap = [(x >> 8) | (x & 0xFF) << 8 for x in range(65536)]
+    return [swap[pairs[swap[y]]] for y in range(65536)]
+
+
+_CRC_PAIRS = _crc_pair_table()
+
+
 def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     """CRC-16/BUYPASS (poly 0x8005, init 0, MSB first, no reflection, no final xor).
 
-    `crc` continues a running CRC, as the fast sync read reply needs.
+    `crc` continues a running CRC, as the fast sync read reply needs. Two bytes per step.
     """
     table = _CRC_TABLE
-    for b in data:
-        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ b]
+    n = len(data)
+    if n < 8:
+        for b in data:
+            crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ b]
+        return crc
+    view = memoryview(data).cast("B")
+    pairs = _CRC_PAIRS
+    reg = crc if sys.byteorder == "big" else (crc >> 8) | (crc & 0xFF) << 8
+    for word in view[:n & ~1].cast("H"):
+        reg = pairs[reg ^ word]
+    crc = reg if sys.byteorder == "big" else (reg >> 8) | (reg & 0xFF) << 8
+    if n & 1:
+        crc = ((crc << 8) & 0xFFFF) ^ table[(crc >> 8) ^ view[n - 1]]
     return crc
+
+
+_STUFF_MARK = b"\xff\xff\xfd"
+"""Without it in a field, stuffing and unstuffing leave the field as it is."""
 
 
 def stuff(body: bytes) -> bytes:
     """Insert an 0xFD after every FF FF FD in the instruction/params field."""
+    if _STUFF_MARK not in body:
+        return bytes(body)
     out = bytearray()
     for b in body:
         out.append(b)
@@ -71,6 +106,8 @@ def stuff(body: bytes) -> bytes:
 
 def unstuff(body: bytes) -> bytes:
     """Remove the 0xFD added after every FF FF FD (inverse of `stuff`)."""
+    if _STUFF_MARK not in body:
+        return bytes(body)
     out = bytearray()
     i = 0
     while i < len(body):
@@ -110,13 +147,13 @@ def encode_fast_status(entries: Sequence[tuple[int, int, bytes]]) -> bytes:
     """
     length = 1 + sum(len(d) + 4 for _, _, d in entries)
     out = bytearray(HEADER + bytes((BROADCAST_ID, length & 0xFF, length >> 8, STATUS)))
-    crc = crc16(out)
+    crc, done = 0, 0
     for servo_id, error, data in entries:
-        segment = bytes((error, servo_id)) + bytes(data)
-        crc = crc16(segment, crc)
-        out += segment
+        out += bytes((error, servo_id))
+        out += data
+        crc = crc16(out[done:], crc)  # the previous CRC bytes, then this segment
         out += bytes((crc & 0xFF, crc >> 8))
-        crc = crc16(out[-2:], crc)
+        done = len(out) - 2
     return bytes(out)
 
 

@@ -8,7 +8,7 @@ publishes a `Drive` (what its motor is asked to do) and takes `Feedback` (presen
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from hw.fake import protocol as p
 from hw.fake.control_table import ControlTable, Item
@@ -35,14 +35,19 @@ CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
 POSITION_CONTROL, EXTENDED_POSITION, CURRENT_POSITION = 3, 4, 5
 CURRENT_CONTROL, VELOCITY_CONTROL, PWM_CONTROL = 0, 1, 16
 GOAL_ITEMS = ("goal_pwm", "goal_current", "goal_velocity", "goal_position")
+GOAL_LIMITS = {"goal_pwm": "pwm_limit", "goal_current": "current_limit",
+               "goal_velocity": "velocity_limit"}
 EXTENDED_RANGE = 1_048_575
+DRIVE_INPUTS = frozenset((
+    "torque_enable", "operating_mode", "homing_offset", "goal_velocity", "goal_current",
+    "goal_pwm", "current_limit", "profile_velocity", "profile_acceleration", "position_p_gain"))
+"""Items a `Drive` is made of besides Goal Position (which it always reads afresh)."""
 INPUT_VOLTAGE_UNIT = 0.1
 AMBIENT_TEMPERATURE = 30
 """Present Temperature reported, °C (no thermal model: the servo stays at this)."""
 
 
-@dataclass(frozen=True)
-class Drive:
+class Drive(NamedTuple):
     """What the servo asks of its motor now, in register units (positions without homing
     offset, i.e. the encoder's frame)."""
 
@@ -59,8 +64,7 @@ class Drive:
     stopped: bool  # a watchdog trip: hold still
 
 
-@dataclass(frozen=True)
-class Feedback:
+class Feedback(NamedTuple):
     """Present values from the motion model, in register units (encoder frame)."""
 
     position: int
@@ -76,7 +80,6 @@ class VirtualServo:
 
     def __init__(self, table: ControlTable, servo_id: int, baud_code: int = 3):
         self.table = table
-        self._layout = table.layout
         self._mem = bytearray(table.size)
         self._initial_id = servo_id
         self._initial_baud = baud_code
@@ -87,8 +90,22 @@ class VirtualServo:
         self.drive_changed = True
         self.torque_on_event = False
         self._stop_position: int | None = None
+        self._drive: Drive | None = None  # the last one made: valid but for its position
         self._registered: tuple[int, bytes] | None = None
         self._load_item = "present_current" if "present_current" in table else "present_load"
+        self._codec = table.codecs
+        self._spans = table.spans
+        at = {name: table[name].address for name in (
+            "id", "baud_rate", "return_delay_time", "torque_enable", "status_return_level",
+            "hardware_error_status", "bus_watchdog")}
+        self._id_at, self._baud_at = at["id"], at["baud_rate"]
+        self._delay_at = at["return_delay_time"]
+        self._torque_at, self._level_at = at["torque_enable"], at["status_return_level"]
+        self._error_at, self._watchdog_at = at["hardware_error_status"], at["bus_watchdog"]
+        self._pack_clock = table.packer(("realtime_tick", "moving"))
+        self._pack_present = table.packer(("present_pwm", self._load_item, "present_velocity",
+                                           "present_position", "velocity_trajectory",
+                                           "position_trajectory"))
         self._reset_all()
         self._set("id", servo_id)
         self._set("baud_rate", baud_code)
@@ -119,46 +136,49 @@ class VirtualServo:
 
     def get(self, name: str) -> int:
         """An item's value (signed where the item is)."""
-        address, end, _, signed = self._layout[name]
-        return int.from_bytes(self._mem[address:end], "little", signed=signed)
+        address, unpack, _, _ = self._codec[name]
+        return unpack(self._mem, address)[0]
 
     def _set(self, name: str, value: int) -> None:
-        address, end, size, _ = self._layout[name]
-        self._mem[address:end] = (int(value) & ((1 << 8 * size) - 1)).to_bytes(size, "little")
+        address, _, pack, mask = self._codec[name]
+        pack(self._mem, address, int(value) & mask)
+        if name in DRIVE_INPUTS:
+            self._drive = None
 
+    # one-byte unsigned items, read straight from memory
     @property
     def id(self) -> int:
-        return self._mem[self.table["id"].address]
+        return self._mem[self._id_at]
 
     @property
     def baud(self) -> int:
         """Bits per second the servo listens at (Baud Rate register)."""
-        return BAUD_CODES.get(self._mem[self.table["baud_rate"].address], 0)
+        return BAUD_CODES.get(self._mem[self._baud_at], 0)
 
     @property
     def status_return_level(self) -> int:
-        return self.get("status_return_level")
+        return self._mem[self._level_at]
 
     @property
     def return_delay(self) -> float:
         """Return Delay Time in seconds (2 µs units)."""
-        return 2e-6 * self.get("return_delay_time")
+        return 2e-6 * self._mem[self._delay_at]
 
     @property
     def torque(self) -> bool:
-        return self.get("torque_enable") == 1
+        return self._mem[self._torque_at] == 1
 
     @property
     def hardware_error(self) -> int:
-        return self.get("hardware_error_status")
+        return self._mem[self._error_at]
 
     @property
     def watchdog_tripped(self) -> bool:
-        return self._mem[self.table["bus_watchdog"].address] == WATCHDOG_TRIPPED
+        return self._mem[self._watchdog_at] == WATCHDOG_TRIPPED
 
     def status_error(self, code: int = 0) -> int:
         """The ERR byte of a status packet: the code, plus the alert bit on a hardware error."""
-        return code | (p.ALERT if self.hardware_error else 0)
+        return code | (p.ALERT if self._mem[self._error_at] else 0)
 
     # ---- instructions -------------------------------------------------------------------
 
@@ -173,17 +193,17 @@ class VirtualServo:
         items, error = self._items_in(address, len(data))
         if error:
             return error
-        values: list[tuple[Item, int]] = []
-        for item in items:
-            chunk = data[item.address - address:item.end - address]
-            values.append((item, int.from_bytes(chunk, "little", signed=item.signed)))
+        codec = self._codec
+        values = [(item, codec[item.name][1](data, item.address - address)[0])
+                  for item in items]
         for item, _ in values:
             if not item.writable:
                 return p.ERR_ACCESS
             if item.eeprom and self.torque:
                 return p.ERR_ACCESS
+        written = {i.name: v for i, v in values}
         for item, value in values:
-            error = self._check(item, value, dict((i.name, v) for i, v in values))
+            error = self._check(item, value, written)
             if error:
                 return error
         for item, value in values:
@@ -193,41 +213,45 @@ class VirtualServo:
             self._apply(item, value, now)
         return 0
 
-    def _items_in(self, address: int, length: int) -> tuple[list[Item], int]:
+    def _items_in(self, address: int, length: int) -> tuple[tuple[Item, ...], int]:
+        """The items a write of `length` bytes at `address` covers, or an error code."""
+        found = self._spans.get((address, length))
+        if found is not None:
+            return found
         first = self.table.at(address)
         if first is None:
-            return [], p.ERR_ACCESS
+            return (), p.ERR_ACCESS
         end = address + length
-        items = [i for i in self.table.items if address <= i.address < end]
-        if items[-1].end > end:
-            return [], p.ERR_DATA_LENGTH
-        return items, 0
+        items = tuple(i for i in self.table.items if address <= i.address < end)
+        found = ((), p.ERR_DATA_LENGTH) if items[-1].end > end else (items, 0)
+        if length <= self.table.size:  # a bounded memo: starts of items × plausible lengths
+            self._spans[address, length] = found
+        return found
 
     def _check(self, item: Item, value: int, written: dict[str, int]) -> int:
         def current(name: str) -> int:
-            return written.get(name, self.get(name))
+            return written[name] if name in written else self.get(name)
 
         name = item.name
-        if name in GOAL_ITEMS and self.watchdog_tripped:
-            return p.ERR_DATA_RANGE
         if item.lo is not None and not item.lo <= value <= item.hi:
             return p.ERR_DATA_RANGE
-        if name == "operating_mode" and value not in self.table.operating_modes:
-            return p.ERR_DATA_RANGE
-        if name == "shutdown" and value & ~SHUTDOWN_BITS:
-            return p.ERR_DATA_RANGE
-        if name == "goal_pwm" and abs(value) > current("pwm_limit"):
-            return p.ERR_DATA_RANGE
-        if name == "goal_current" and abs(value) > current("current_limit"):
-            return p.ERR_DATA_RANGE
-        if name == "goal_velocity" and abs(value) > current("velocity_limit"):
-            return p.ERR_DATA_RANGE
-        if name == "goal_position":
-            if current("operating_mode") == POSITION_CONTROL:
-                if not current("min_position_limit") <= value <= current("max_position_limit"):
-                    return p.ERR_DATA_LIMIT
-            elif abs(value) > EXTENDED_RANGE:
+        if name in GOAL_ITEMS:  # none of them has a fixed range
+            if self.watchdog_tripped:
                 return p.ERR_DATA_RANGE
+            if name == "goal_position":
+                if current("operating_mode") == POSITION_CONTROL:
+                    if not current("min_position_limit") <= value <= current(
+                            "max_position_limit"):
+                        return p.ERR_DATA_LIMIT
+                elif abs(value) > EXTENDED_RANGE:
+                    return p.ERR_DATA_RANGE
+            elif abs(value) > current(GOAL_LIMITS[name]):
+                return p.ERR_DATA_RANGE
+        elif name == "operating_mode":
+            if value not in self.table.operating_modes:
+                return p.ERR_DATA_RANGE
+        elif name == "shutdown" and value & ~SHUTDOWN_BITS:
+            return p.ERR_DATA_RANGE
         return 0
 
     def _apply(self, item: Item, value: int, now: float) -> None:
@@ -307,8 +331,9 @@ class VirtualServo:
 
     def watchdog_due(self, now: float) -> bool:
         """Torque is on, the bus watchdog is set and the bus has been silent too long."""
-        period = self.get("bus_watchdog")
-        return self.torque and period > 0 and now - self.last_rx > period * WATCHDOG_UNIT
+        period = self._mem[self._watchdog_at]  # signed: 128..255 are negative (255 = tripped)
+        return (0 < period < 128 and self._mem[self._torque_at] == 1
+                and now - self.last_rx > period * WATCHDOG_UNIT)
 
     def check_watchdog(self, now: float) -> None:
         """Trip the bus watchdog when it is due (present values must be fresh)."""
@@ -329,13 +354,19 @@ class VirtualServo:
 
     def drive(self) -> Drive:
         """The motor command implied by the registers."""
-        offset = self.get("homing_offset")
         stopped = self._stop_position is not None
+        position = (self._stop_position if stopped
+                    else self.get("goal_position") - self.get("homing_offset"))
+        last = self._drive
+        if last is not None and last.stopped == stopped:
+            if last.position != position:
+                self._drive = last._replace(position=position)
+            return self._drive
         limit = self.get("current_limit") if "current_limit" in self.table else 0
-        return Drive(
+        self._drive = Drive(
             torque=self.torque,
             mode=self.get("operating_mode"),
-            position=self._stop_position if stopped else self.get("goal_position") - offset,
+            position=position,
             velocity=0 if stopped else self.get("goal_velocity"),
             current=self.get("goal_current") if "goal_current" in self.table else 0,
             pwm=self.get("goal_pwm"),
@@ -345,16 +376,17 @@ class VirtualServo:
             position_p_gain=self.get("position_p_gain"),
             stopped=stopped,
         )
+        return self._drive
 
     def update(self, feedback: Feedback, now: float) -> None:
         """Store present values (positions get the homing offset added, as the servo does)."""
         offset = self.get("homing_offset")
-        put = self._set
-        put("present_position", feedback.position + offset)
-        put("present_velocity", feedback.velocity)
-        put(self._load_item, feedback.current)
-        put("present_pwm", feedback.pwm)
-        put("position_trajectory", feedback.position_trajectory + offset)
-        put("velocity_trajectory", feedback.velocity_trajectory)
-        put("moving", int(abs(feedback.velocity) > self.get("moving_threshold")))
-        put("realtime_tick", int(now * 1000) % 32768)
+        mem = self._mem
+        address, pack = self._pack_present
+        pack(mem, address, feedback.pwm & 0xFFFF, feedback.current & 0xFFFF,
+             feedback.velocity & 0xFFFFFFFF, (feedback.position + offset) & 0xFFFFFFFF,
+             feedback.velocity_trajectory & 0xFFFFFFFF,
+             (feedback.position_trajectory + offset) & 0xFFFFFFFF)
+        address, pack = self._pack_clock
+        pack(mem, address, int(now * 1000) % 32768,
+             int(abs(feedback.velocity) > self.get("moving_threshold")))
