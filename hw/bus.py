@@ -32,7 +32,7 @@ from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 
 from hw import units
 from hw.config import ArmConfig
-from hw.fake.protocol import crc16
+from hw.protocol import STUFF_MARK, crc16
 from styler.errors import InputError
 from styler.servos import SERVO_BY_MODEL_NUMBER, SERVOS
 
@@ -75,6 +75,9 @@ QUIET = 0.001
 """Seconds without a byte after which the line counts as drained."""
 READ_WAIT = 0.001
 """Longest wait for a byte in one read call, s (the SDK then checks its packet timeout)."""
+READ_SPIN = 0.0003
+"""Seconds either side of a reply's expected end (its bytes' wire time after the request)
+during which a read polls without sleeping."""
 
 
 class BusError(Exception):
@@ -124,31 +127,51 @@ class _Port(PortHandler):
     """dynamixel-sdk's port with two changes: the packet timeout comes from the adapter's real
     latency (the SDK hard-codes 16 ms), so a silent servo is noticed within a control period or
     two; and a read with nothing to read waits in select() instead of spinning, so waiting for
-    a reply does not take the CPU from whatever produces it (the fake bus, the USB driver)."""
+    a reply does not take the CPU from whatever produces it (the fake bus, the USB driver),
+    except within READ_SPIN of the reply's wire time after the request, when it polls again at
+    once: the reply then counts from its arrival, not from when the scheduler wakes us."""
 
     def __init__(self, path: str, latency_ms: float):
         super().__init__(path)
         self.latency_ms = latency_ms
+        self._spin = (0.0, 0.0)  # perf_counter() span in which an empty read polls again
 
     def setPacketTimeout(self, packet_length):  # the SDK's name
         self.packet_start_time = self.getCurrentTime()
         self.packet_timeout = self.tx_time_per_byte * packet_length + 2.0 * self.latency_ms + 2.0
+        due = time.perf_counter() + self.tx_time_per_byte * packet_length / 1000.0
+        self._spin = (due - READ_SPIN, due + READ_SPIN)
 
     def readPort(self, length):  # the SDK's name
         data = self.ser.read(length)
         if not data:
-            select.select([self.ser.fileno()], [], [], READ_WAIT)
+            now = time.perf_counter()
+            start, end = self._spin
+            if now < start:
+                select.select([self.ser.fileno()], [], [], start - now)
+            elif now < end:
+                return data  # the SDK's loop calls again at once
+            else:
+                select.select([self.ser.fileno()], [], [], READ_WAIT)
             data = self.ser.read(length)
         return data
 
 
 class _PacketHandler(Protocol2PacketHandler):
-    """dynamixel-sdk's Protocol 2.0 packet handler with a faster CRC: the SDK's rebuilds its
-    256-entry table and walks the bytes one by one in Python on every call, a large share of
-    the host's time per cycle at 4 Mbps. Same CRC, same packets."""
+    """dynamixel-sdk's Protocol 2.0 packet handler, faster where it costs the host most per
+    cycle at 4 Mbps, with the same results: its CRC rebuilds a 256-entry table and walks the
+    bytes one at a time in Python on every call, and its byte stuffing copies every packet
+    into a fresh 1000-entry list even when there is nothing to stuff."""
 
     def updateCRC(self, crc_accum, data_blk_ptr, data_blk_size):  # the SDK's name
         return crc16(bytes(data_blk_ptr[:data_blk_size]), crc_accum)
+
+    def addStuffing(self, packet):  # the SDK's name
+        # the SDK looks for FF FF FD ending anywhere from the instruction to the last parameter
+        length = packet[5] | packet[6] << 8
+        if STUFF_MARK not in bytes(packet[5:5 + length]):
+            return packet  # what the SDK's copy would be, unchanged
+        return super().addStuffing(packet)
 
 
 @dataclass(frozen=True)
@@ -622,7 +645,7 @@ class Bus:
         if not header:
             group.failure, group.failed_id = "corrupt", ids[0]
             return group
-        crc = crc16(packet[:8])
+        crc, done = 0, 0  # the running CRC covers packet[:done]
         at = 8
         for servo_id in ids:
             if at == len(packet) and result != COMM_SUCCESS:
@@ -631,10 +654,9 @@ class Bus:
             segment = packet[at:at + step]
             if len(segment) < step or segment[1] != servo_id:
                 break
-            crc = crc16(segment[:-2], crc)
+            crc, done = crc16(packet[done:at + step - 2], crc), at + step - 2
             if crc != segment[-2] | segment[-1] << 8:
                 break
-            crc = crc16(segment[-2:], crc)
             group.errors[servo_id] = segment[0]
             group.data[servo_id] = segment[2:2 + length]
             at += step

@@ -1,4 +1,4 @@
-"""Protocol 2.0 framing of the fake bus (hw.fake.protocol), on raw bytes.
+"""Protocol 2.0 framing of the fake bus (hw.protocol), on raw bytes.
 
 Expected bytes are the verified vectors of shared/docs/dynamixel.md; the CRC is checked
 against a bit-by-bit implementation written here from the polynomial.
@@ -10,8 +10,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from hw import protocol as p
 from hw.config import default_config
-from hw.fake import protocol as p
 from hw.fake.bus import FakeBus
 
 

@@ -2,8 +2,8 @@
 
 import pytest
 
+from hw import protocol as p
 from hw.config import default_config
-from hw.fake import protocol as p
 from hw.fake import server as server_module
 from hw.fake.bus import FakeBus, describe
 from hw.fake.faults import parse_faults

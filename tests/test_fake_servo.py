@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from hw import protocol as p
 from hw import units
 from hw.config import default_config
-from hw.fake import protocol as p
 from hw.fake.bus import FakeBus
 from hw.fake.faults import Faults, parse_faults
 from styler.arm import JOINTS, load_arm

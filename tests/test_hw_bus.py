@@ -299,3 +299,22 @@ def test_hardware_error_bits_are_named_as_in_the_control_table():
     assert set(decode_hardware_error(0x01 | 0x04 | 0x08 | 0x10)) == {
         "input voltage", "overheating", "motor encoder", "electrical shock"}
     assert decode_hardware_error(0) == ()
+
+
+def test_packet_handler_matches_the_sdk():
+    """The faster CRC and stuffing of hw.bus's packet handler give the SDK's own results."""
+    from hw.bus import _PacketHandler
+
+    ours, sdk = _PacketHandler(), dxl.PacketHandler(2.0)
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 2, 7, 8, 9, 59, 80, 143):
+        data = rng.integers(0, 256, n).tolist()
+        for start in (0, 0x1234):
+            assert ours.updateCRC(start, data, n) == sdk.updateCRC(start, data, n)
+        assert ours.updateCRC(0, [*data, 1, 2], n) == sdk.updateCRC(0, data, n)
+    for params in ([0x74, 0, 4, 0, 1, 0, 8, 0, 0], [0xFF, 0xFF, 0xFD, 0, 1, 0xFF, 0xFF, 0xFD, 0]):
+        length = len(params) + 3
+        packet = [0xFF, 0xFF, 0xFD, 0, 0xFE, length & 0xFF, length >> 8, 0x83, *params, 0, 0]
+        a, b = list(packet), list(packet)
+        assert ours.addStuffing(a) == sdk.addStuffing(b)
+        assert a == b

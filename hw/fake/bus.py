@@ -15,8 +15,8 @@ import random
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+from hw import protocol as p
 from hw.config import ArmConfig
-from hw.fake import protocol as p
 from hw.fake.control_table import control_table, item_for
 from hw.fake.faults import Faults
 from hw.fake.motion import ArmMotion

@@ -18,8 +18,8 @@ import time
 import tty
 from typing import TextIO
 
+from hw import protocol as p
 from hw.config import load_config
-from hw.fake import protocol as p
 from hw.fake.bus import FakeBus, describe
 from hw.fake.faults import parse_faults
 from styler.errors import InputError
@@ -34,6 +34,11 @@ SPIN = 0.0003
 """Last stretch before a deadline that is busy-waited rather than slept, s."""
 
 POLL = 0.002
+
+LISTEN = 0.001
+"""Seconds after the bus goes quiet during which input is polled without sleeping: a host in a
+fast loop sends its next packet within this, and waking from a sleep would add the scheduler's
+latency to the packet's arrival (a real servo hears the bytes as they come)."""
 """Longest wait for input, s: the motion model and watchdogs advance at least this often."""
 
 
@@ -95,10 +100,11 @@ class Server:
         os.close(self.slave)
 
     def serve(self) -> None:
-        last_rx = 0.0
+        last_rx = last_tick = 0.0
         while not self.stop:
+            listening = self.now() - self.bus_free < LISTEN
             try:
-                ready, _, _ = select.select([self.master], [], [], POLL)
+                ready, _, _ = select.select([self.master], [], [], 0.0 if listening else POLL)
             except InterruptedError:
                 continue
             now = self.now()
@@ -113,7 +119,10 @@ class Server:
             elif self.reader.pending and now - last_rx > IDLE_FLUSH:
                 while self.reader.pending:
                     self._process(self.reader.flush_partial(), now)
-            self.bus.tick(self.now())
+            elif listening and now - last_tick < POLL:
+                continue  # nothing yet: poll again at once
+            last_tick = self.now()
+            self.bus.tick(last_tick)
 
     def _process(self, packets: list[p.Instruction | p.CorruptPacket], arrival: float) -> None:
         cursor = max(arrival, self.bus_free)

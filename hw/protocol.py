@@ -88,13 +88,13 @@ def crc16(data: bytes | bytearray | memoryview, crc: int = 0) -> int:
     return crc
 
 
-_STUFF_MARK = b"\xff\xff\xfd"
+STUFF_MARK = b"\xff\xff\xfd"
 """Without it in a field, stuffing and unstuffing leave the field as it is."""
 
 
 def stuff(body: bytes) -> bytes:
     """Insert an 0xFD after every FF FF FD in the instruction/params field."""
-    if _STUFF_MARK not in body:
+    if STUFF_MARK not in body:
         return bytes(body)
     out = bytearray()
     for b in body:
@@ -106,7 +106,7 @@ def stuff(body: bytes) -> bytes:
 
 def unstuff(body: bytes) -> bytes:
     """Remove the 0xFD added after every FF FF FD (inverse of `stuff`)."""
-    if _STUFF_MARK not in body:
+    if STUFF_MARK not in body:
         return bytes(body)
     out = bytearray()
     i = 0
