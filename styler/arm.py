@@ -43,6 +43,14 @@ CATEGORY_INDEX: dict[str, np.ndarray] = {
 """Column indices of each category's joints in a (frames, 9) position array."""
 
 
+def per_joint(by_category: dict[str, float]) -> np.ndarray:
+    """A value per category spread over the category's joints, (9,) in JOINTS order."""
+    out = np.empty(len(JOINTS))
+    for c, idx in CATEGORY_INDEX.items():
+        out[idx] = by_category[c]
+    return out
+
+
 @dataclass(frozen=True)
 class Arm:
     """The compiled arm model and what styler reads off it."""

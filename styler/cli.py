@@ -52,14 +52,16 @@ def _parts(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
 
 
-def _variants(text: str) -> str:
+def _variants(text: str) -> dict[str, dict]:
     from styler.evaluate import VARIANTS
 
-    unknown = [v for v in _parts(text) if v not in VARIANTS] if text != "all" else []
+    if text == "all":
+        return VARIANTS
+    unknown = [v for v in _parts(text) if v not in VARIANTS]
     if unknown:
         raise argparse.ArgumentTypeError(f"unknown variant {unknown[0]!r}; use all or "
                                          f"{', '.join(VARIANTS)}")
-    return text
+    return {name: VARIANTS[name] for name in _parts(text)}
 
 
 # --- commands -----------------------------------------------------------------------------
@@ -294,21 +296,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     data = Path(args.data)
     if not data.is_dir():
         raise InputError("not a folder", source=str(data), field="--data")
-    variants = evaluate.VARIANTS if args.variants == "all" else {
-        name: evaluate.VARIANTS[name] for name in _parts(args.variants)}
-    cases = evaluate.run(data, variants=variants)
+    cases = evaluate.run(data, variants=args.variants)
     if not cases:
         raise InputError("no neutral/emotional take pairs found (dataset-N_CONTENT_STYLE_TAKE.bvh)",
                          source=str(data))
+    written = []
     if args.output:  # files first: a closed pipe on stdout must not lose them
         from styler.formats import write_atomic
 
         out = Path(args.output)
         figure = evaluate.figure(cases, out.with_suffix(".png"))
-        write_atomic(out, evaluate.report(cases, figure.name))
+        written = [figure, write_atomic(out, evaluate.report(cases, figure.name))]
     print(evaluate.summary(cases))
-    if args.output:
-        print(f"{figure}: written\n{out}: written")
+    for path in written:
+        print(f"{path}: written")
     return 0
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 from collections import defaultdict
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,17 +57,18 @@ def read_recipes(path: Path | None = None) -> Recipes:
         raise InputError(f"cannot read recipes ({e})", source=str(path)) from None
 
 
-def source_scores(data: Path, style: str) -> dict[str, tuple[float, int]]:
-    """Per candidate source content: (mean error ratio over SCORE_METRICS, cases)."""
+def source_scores(data: Path, styles: Sequence[str]) -> dict[str, dict[str, tuple[float, int]]]:
+    """Per style, per candidate source content: (mean error ratio over SCORE_METRICS, cases),
+    from one leave-one-content-out run styled the default way."""
     from styler import evaluate
 
     groups = defaultdict(list)
-    for case in evaluate.run(data, emotions=[style]):  # styled the default way
-        groups[case.source].append(case)
-    out = {}
-    for source, cases in groups.items():
+    for case in evaluate.run(data, emotions=list(styles)):
+        groups[case.emotion, case.source].append(case)
+    out: dict[str, dict[str, tuple[float, int]]] = {s: {} for s in styles}
+    for (style, source), cases in groups.items():
         r = evaluate.ratios(cases)
-        out[source] = (float(np.mean([r[m] for m in SCORE_METRICS])), len(cases))
+        out[style][source] = (float(np.mean([r[m] for m in SCORE_METRICS])), len(cases))
     return out
 
 
@@ -86,18 +88,18 @@ def build_emotions(data: Path, out: Path | None = None,
     out = Path(out) if out else emotions_dir()
     book = read_recipes(recipes)
     takes = first_takes(captures(data))
+    all_scores = source_scores(data, sorted({r.style for r in book.emotions}))
     written = []
     for r in book.emotions:
-        scores = source_scores(data, r.style)
-        chosen, note = r.content, "pinned in recipes.json; measured: " + ", ".join(
-            f"{c} {s:.2f}" for c, (s, _) in sorted(scores.items()))
+        scores = all_scores[r.style]
+        measured = ", ".join(f"{c} {s:.2f}" for c, (s, _) in sorted(scores.items()))
+        chosen, note = r.content, f"pinned in recipes.json; measured: {measured}"
         if chosen is None:
             if not scores:
                 raise InputError(f"style {r.style!r} is not in two contents with a neutral take",
                                  source=str(data), field=r.name)
             chosen = min(scores, key=lambda c: (scores[c][0], c))
-            note = "chosen by measurement: " + ", ".join(
-                f"{c} {s:.2f}" for c, (s, _) in sorted(scores.items()))
+            note = f"chosen by measurement: {measured}"
         try:
             pair = [takes[(chosen, "normal")], takes[(chosen, r.style)]]
         except KeyError:

@@ -30,6 +30,7 @@ from styler.alignment import dtw
 from styler.amplitude import deviations
 from styler.arm import Arm, load_arm
 from styler.periods import Segmentation, segment
+from styler.texture import mean_speed
 from styler.trajectory import Trajectory
 from styler.transform import COMPONENTS, DEFAULT_COMPONENTS, learn, style
 
@@ -80,11 +81,6 @@ def first_takes(caps: Iterable[Capture]) -> dict[tuple[str, str], Capture]:
     return out
 
 
-def mean_speed(traj: Trajectory) -> float:
-    """Mean absolute joint speed over time and joints, rad/s."""
-    return float(np.mean(np.abs(np.gradient(traj.positions, traj.times, axis=0))))
-
-
 def wrist_speed(traj: Trajectory, arm: Arm) -> float:
     """Mean linear speed of the wrist along its path, m/s."""
     path = arm.site_path(traj.positions, "wrist")
@@ -117,7 +113,8 @@ def errors(candidate: Trajectory, captured: Trajectory, arm: Arm,
     a, b = candidate.resample(DTW_RATE), captured.resample(DTW_RATE)
     return {
         "duration": abs(candidate.duration - captured.duration),
-        "mean_speed": abs(mean_speed(candidate) - mean_speed(captured)),
+        "mean_speed": abs(mean_speed(candidate.times, candidate.positions)
+                          - mean_speed(captured.times, captured.positions)),
         "wrist_speed": abs(wrist_speed(candidate, arm) - wrist_speed(captured, arm)),
         "amplitude": float(np.mean(np.abs(amplitudes(candidate, arm, seg)
                                           - amplitudes(captured, arm, seg)))),
@@ -287,7 +284,7 @@ def report(cases: Sequence[Case], figure_name: str | None = None) -> str:
         lines += [f"![overall ratios per variant]({figure_name})", ""]
     for name, group in groups.items():
         lines += [f"## Per emotion: {name}", "", table(group), ""]
-    shown = groups.get("default") or next(iter(groups.values()), [])
+    shown = groups.get("default") or first
     lines += [
         "## Cases" + (" (default)" if "default" in groups else ""),
         "",

@@ -45,9 +45,10 @@ class Cell:
         return "fix: " + ", ".join(parts)
 
 
-def cell(gesture: str, emotion: str, intensity: float) -> Cell:
-    """Check one pair at one intensity, repairing it if needed."""
-    prepared = Library().check(gesture, emotion, intensity, fix=True)
+def cell(gesture: str, emotion: str, intensity: float, library: Library | None = None) -> Cell:
+    """Check one pair of `library` (default: the built-in one) at one intensity, repairing it
+    if needed."""
+    prepared = (library or Library()).check(gesture, emotion, intensity, fix=True)
     r = prepared.repair
     if r is None:
         return Cell(gesture, emotion, intensity, "ok")
@@ -56,7 +57,7 @@ def cell(gesture: str, emotion: str, intensity: float) -> Cell:
     return Cell(gesture, emotion, intensity, "fixed", r.slowdown, r.intensity, r.reason)
 
 
-def _cell(args: tuple[str, str, float]) -> Cell:
+def _cell(args: tuple[str, str, float, Library]) -> Cell:
     return cell(*args)
 
 
@@ -64,8 +65,8 @@ def matrix(library: Library | None = None, intensities: Sequence[float] = INTENS
            workers: int = 2, progress: Callable[[int, int], None] | None = None) -> list[Cell]:
     """Every built-in gesture × emotion (not neutral) × intensity, in a fixed order."""
     library = library or Library()
-    jobs = [(g, e, i) for g in library.gesture_names() for e in library.emotion_names()[1:]
-            for i in intensities]
+    jobs = [(g, e, i, library) for g in library.gesture_names()
+            for e in library.emotion_names()[1:] for i in intensities]
     cells: list[Cell] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for c in pool.map(_cell, jobs, chunksize=4):

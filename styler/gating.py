@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from styler.arm import CATEGORY_INDEX, JOINTS
+from styler.arm import CATEGORY_INDEX
 
 GATE_SCALE = 0.3
 """rad: the pose/spread distance at which the gate has fallen by exp(−1) toward its floor."""
@@ -60,10 +60,3 @@ def gates(a: Descriptor, b: Descriptor, scale: float | None = None,
     return {k: float(floor + (1 - floor) * np.exp(-((d / scale) ** 2)))
             for k, d in distances(a, b).items()}
 
-
-def per_joint(gate: dict[str, float]) -> np.ndarray:
-    """A per-category mapping spread over the joints, (9,)."""
-    out = np.ones(len(JOINTS))
-    for c, idx in CATEGORY_INDEX.items():
-        out[idx] = gate[c]
-    return out

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
+from styler.emotions import RECIPES
 from styler.errors import InputError
 from styler.formats import read_trajectory, read_transform
 from styler.resources import emotions_dir, gestures_dir
@@ -69,7 +70,7 @@ class Library:
     def emotion_names(self) -> list[str]:
         """Names of the emotions in the library folders, `neutral` first."""
         names = _names(self._dirs(self.emotion_dirs, emotions_dir()), ("*.json",))
-        return [NEUTRAL, *(n for n in names if n != "recipes")]
+        return [NEUTRAL, *(n for n in names if n != Path(RECIPES).stem)]
 
     def gesture(self, name: str) -> Trajectory:
         """A neutral gesture by name or file path (compiled gestures are cached)."""
@@ -92,7 +93,7 @@ class Library:
     def style(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0,
               **options) -> Trajectory:
         """The gesture styled with an emotion or blend (`angry@0.6+tired@0.4`); options go to
-        `styler.transform.style` (parts, speed_mode, rate)."""
+        `styler.transform.style` (parts, speed_mode, rate, method, components)."""
         from styler.transform import style
 
         return style(self.gesture(gesture), self.blend(emotion), intensity, **options)

@@ -42,7 +42,7 @@ from styler import (
     texture,
 )
 from styler.alignment import align, map_time
-from styler.arm import CATEGORIES, CATEGORY_INDEX, JOINTS, Arm, load_arm
+from styler.arm import CATEGORIES, Arm, load_arm, per_joint
 from styler.errors import InputError
 from styler.periods import (
     Segmentation,
@@ -433,34 +433,32 @@ def _gates(motion: Trajectory, blend: Blend, on: bool) -> list[dict[str, float]]
 
 
 def _gated(ratio: dict[str, float], gate: dict[str, float]) -> dict[str, float]:
-    """A ratio per category raised to its gate (unchanged where the gate is 1)."""
-    return {c: (r if gate[c] == 1.0 else float(r ** gate[c])) for c, r in ratio.items()}
+    """A ratio per category raised to its gate (r**1 is r exactly: no gate, no change)."""
+    return {c: float(r ** gate[c]) for c, r in ratio.items()}
+
+
+def _product(values: Iterable[float], weights: Iterable[float]) -> float:
+    """Π values^weights: how ratios of several terms (or intensities) combine."""
+    return float(np.exp(sum(w * np.log(v) for v, w in zip(values, weights, strict=True))))
 
 
 def _spatial(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray, blend: Blend,
              gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
     """Reach, posture and phase, in that order, on the input's time base."""
-    weights = [w * gating.per_joint(g) for (_, w), g in zip(blend.terms, gates, strict=True)]
+    weights = [w * per_joint(g) for (_, w), g in zip(blend.terms, gates, strict=True)]
     comps = [t.components for t, _ in blend.terms]
     if "reach" in chosen:
-        log_gain = sum(wj * np.log(_per_joint(c.reach)) for c, wj in zip(comps, weights,
-                                                                          strict=True))
+        log_gain = sum(wj * np.log(per_joint(c.reach)) for c, wj in zip(comps, weights,
+                                                                         strict=True))
         positions = reach.scale(times, positions, np.exp(log_gain))
     if "posture" in chosen:
         shift = sum(wj * c.posture for c, wj in zip(comps, weights, strict=True))
         positions = posture.apply(times, positions, shift, bounds)
     if "phase" in chosen:
-        lag = sum(wj * _per_joint(c.phase) for c, wj in zip(comps, weights, strict=True))
+        lag = sum(wj * per_joint(c.phase) for c, wj in zip(comps, weights, strict=True))
         interp = Trajectory(times, positions).spline()
         positions = phase.shift(times, positions, lag, interp)
     return np.clip(positions, -np.pi, np.pi)  # as amplitude.scale: angles stay angles
-
-
-def _per_joint(by_category: dict[str, float]) -> np.ndarray:
-    out = np.zeros(len(JOINTS))
-    for c, idx in CATEGORY_INDEX.items():
-        out[idx] = by_category[c]
-    return out
 
 
 def _time_gain(times: np.ndarray, speed_profile: np.ndarray, blend: Blend,
@@ -470,16 +468,13 @@ def _time_gain(times: np.ndarray, speed_profile: np.ndarray, blend: Blend,
     comps = [t.components for t, _ in blend.terms]
     dt = np.diff(times)
     if "holds" in chosen:
-        move = float(np.exp(sum(w * np.log(c.move_ratio) for c, w in zip(comps, weights,
-                                                                             strict=True))))
-        hold = float(np.exp(sum(w * np.log(c.hold_ratio) for c, w in zip(comps, weights,
-                                                                             strict=True))))
+        move = _product((c.move_ratio for c in comps), weights)
+        hold = _product((c.hold_ratio for c in comps), weights)
         gain = holds.interval_gain(holds.held(speed_profile, times), move, hold)
     else:
         gain = np.ones_like(dt)
     if "tempo" in chosen:
-        ratio = float(np.exp(sum(w * np.log(c.tempo) for c, w in zip(comps, weights,
-                                                                         strict=True))))
+        ratio = _product((c.tempo for c in comps), weights)
         gain = gain * (ratio * dt.sum() / (gain * dt).sum())
     return gain
 
@@ -491,14 +486,14 @@ def _finish(out: Trajectory, motion: Trajectory, source: np.ndarray, tau_c: floa
     the input time each output frame reads from; `tau_c`: the input's characteristic time)."""
     positions = out.positions
     if "texture" in chosen:
-        ratio = float(np.exp(sum(w * g["arm"] * np.log(t.components.speed_ratio)
-                                 for (t, w), g in zip(blend.terms, gates, strict=True))))
+        ratio = _product((t.components.speed_ratio for t, _ in blend.terms),
+                         (w * g["arm"] for (_, w), g in zip(blend.terms, gates, strict=True)))
         target = ratio * texture.mean_speed(motion.times, motion.positions)
         sigma = tau_c * out.duration / motion.duration  # the input's τc, re-timed
         positions, _ = texture.sharpen(out.times, positions, target, sigma)
-    if chosen and anchors.spans(motion.metadata):
-        positions = anchors.pin(positions, motion.at(source), source,
-                                anchors.spans(motion.metadata))
+    anchored = anchors.spans(motion.metadata) if chosen else []
+    if anchored:
+        positions = anchors.pin(positions, motion.at(source), source, anchored)
     if "saturation" in chosen:
         positions = saturation.limit(positions, arm.lower, arm.upper)
     return out if positions is out.positions else out.replace(positions=positions)
