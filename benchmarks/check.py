@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from styler.arm import JOINTS, load_arm
-from styler.check import (
+from styler.motion.trajectory import Trajectory
+from styler.physics.check import (
     CheckLimits,
     _contacts_and_hand,
     _motion,
@@ -15,8 +15,8 @@ from styler.check import (
     _tracking,
     check,
 )
-from styler.sim import simulate
-from styler.trajectory import Trajectory
+from styler.physics.sim import simulate
+from styler.robot.arm import JOINTS, load_arm
 
 REPEATS = 5
 

@@ -16,8 +16,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from conftest import keyed_motion
 
-from styler.arm import load_arm
-from styler.transform import learn, style
+from styler.robot.arm import load_arm
+from styler.style.transform import learn, style
 
 
 def best(fn, repeat: int = 5) -> float:
@@ -59,7 +59,7 @@ def main() -> None:
     print(f"  frames styled per second:   {fps:10.0f}")
     print(f"  faster than real time:      {g.duration / t_apply:10.0f}x  (aim >= 10000x)")
     if args.data:
-        from styler.mocap import import_bvh
+        from styler.motion.mocap import import_bvh
 
         files = sorted(args.data.glob("dataset-1/dataset-1_bye_*.bvh"))[:2]
         if len(files) == 2:

@@ -34,7 +34,7 @@ from hw import units
 from hw.config import ArmConfig
 from hw.protocol import STUFF_MARK, crc16
 from styler.errors import InputError
-from styler.servos import SERVO_BY_MODEL_NUMBER, SERVOS
+from styler.robot.servos import SERVO_BY_MODEL_NUMBER, SERVOS
 
 # control table (X-series, Protocol 2.0)
 FIRMWARE, RETURN_DELAY, DRIVE_MODE, OPERATING_MODE = 6, 9, 10, 11

@@ -18,8 +18,8 @@ import numpy as np
 from hw.bus import BusError
 from hw.config import MAX_ID, load_config
 from hw.stream import Progress, Refused, StreamResult, play_hw
-from styler.arm import JOINTS
 from styler.errors import InputError
+from styler.robot.arm import JOINTS
 
 PROGRESS_INTERVAL = 0.1
 """Seconds between redraws of the live progress line."""
@@ -100,13 +100,13 @@ def run_play(prepared, *, port: str | None, baud: int | None = None, rate: float
              config: str | None = None, log: str | None = None, end: str | None = None,
              torque_off_at_end: bool = False, out: TextIO | None = None,
              err: TextIO | None = None) -> int:
-    """Stream a `styler.playback.Prepared` to the servos, printing a header, the live
+    """Stream a `styler.library.prepare.Prepared` to the servos, printing a header, the live
     progress (on a terminal), warnings and the final state; returns the exit status.
     InputError (bad configuration or port) propagates for the caller to print (exit 2)."""
     out = out or sys.stdout
     err = err or sys.stderr
-    from styler.check import format_report
-    from styler.repair import format_repair
+    from styler.library.repair import format_repair
+    from styler.physics.check import format_report
 
     if prepared.repair is not None:  # --fix: say what it changed, or why nothing works
         print(format_repair(prepared.repair), file=out)
@@ -187,9 +187,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
         if args.command == "play":
-            from styler.check import CheckLimits
             from styler.library import Library
-            from styler.playback import prepare
+            from styler.library.prepare import prepare
+            from styler.physics.check import CheckLimits
 
             library = Library()
             prepared = prepare(library.gesture(args.gesture), library.blend(args.emotion),

@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from hw import units
-from styler.arm import JOINTS, load_arm
 from styler.errors import InputError
-from styler.servos import SERVOS, TICKS_PER_TURN, Servo
+from styler.robot.arm import JOINTS, load_arm
+from styler.robot.servos import SERVOS, TICKS_PER_TURN, Servo
 
 DEFAULT_PATH = Path(__file__).resolve().parent / "arm9.toml"
 
@@ -72,7 +72,7 @@ class PlaybackSettings:
 
 @dataclass(frozen=True)
 class ArmConfig:
-    """The whole servo map, joints in `styler.arm.JOINTS` order."""
+    """The whole servo map, joints in `styler.robot.arm.JOINTS` order."""
 
     joints: tuple[JointServo, ...]
     bus: BusSettings

@@ -14,7 +14,7 @@ from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS
 
 from hw.bus import FIRMWARE, HARDWARE_ERROR, Connection, decode_hardware_error, open_port
 from hw.config import ArmConfig, load_config
-from styler.servos import SERVO_BY_MODEL_NUMBER
+from styler.robot.servos import SERVO_BY_MODEL_NUMBER
 
 TRIES = 3
 """Attempts per request before a servo's detail is given up (the ping itself included)."""

@@ -30,11 +30,11 @@ import numpy as np
 from hw import units
 from hw.bus import Bus, BusError, decode_hardware_error
 from hw.config import ArmConfig, load_config
-from styler.arm import JOINTS, load_arm
-from styler.check import CheckLimits, Report, check
 from styler.errors import InputError
-from styler.playback import Prepared
-from styler.trajectory import Trajectory
+from styler.library.prepare import Prepared
+from styler.motion.trajectory import Trajectory
+from styler.physics.check import CheckLimits, Report, check
+from styler.robot.arm import JOINTS, load_arm
 
 SOFT_START_SPEED = 0.3
 """Peak joint speed of the soft start and the move to rest, rad/s (well below every servo's)."""

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from styler.servos import TICKS_PER_TURN, Servo
+from styler.robot.servos import TICKS_PER_TURN, Servo
 
 CENTRE = TICKS_PER_TURN // 2
 """Tick value of the zero angle in position mode (the horn's centre)."""

@@ -1,9 +1,9 @@
 """styler: physics-validated emotional motion styling for a 9-DOF robot arm."""
 
-from styler.arm import CATEGORIES, JOINTS, Arm, load_arm
 from styler.errors import InputError
-from styler.servos import SERVOS, Servo
-from styler.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import CATEGORIES, JOINTS, Arm, load_arm
+from styler.robot.servos import SERVOS, Servo
 
 __version__ = "0.1.0"
 

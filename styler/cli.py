@@ -53,7 +53,7 @@ def _parts(text: str) -> tuple[str, ...]:
 
 
 def _variants(text: str) -> dict[str, dict]:
-    from styler.evaluate import VARIANTS
+    from styler.library.evaluate import VARIANTS
 
     if text == "all":
         return VARIANTS
@@ -68,9 +68,10 @@ def _variants(text: str) -> dict[str, dict]:
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
-    from styler.formats import read_trajectory, sha256_file, write_transform
-    from styler.periods import Segmentation
-    from styler.transform import LearnSettings, Provenance, Source, learn
+    from styler.motion.files import read_trajectory, sha256_file
+    from styler.style.periods import Segmentation
+    from styler.style.transform import LearnSettings, Provenance, Source, learn
+    from styler.style.transform_file import write_transform
 
     neutral = read_trajectory(args.neutral, side=args.side)
     emotional = read_trajectory(args.emotional, side=args.side)
@@ -97,7 +98,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
 def _styled(args: argparse.Namespace, library=None):
     """The neutral gesture, the blend and the styled trajectory named by EMOTION GESTURE."""
     from styler.library import Library
-    from styler.transform import style
+    from styler.style.transform import style
 
     library = library or Library()
     neutral = library.gesture(args.gesture)
@@ -111,7 +112,7 @@ def _styled(args: argparse.Namespace, library=None):
 
 
 def cmd_apply(args: argparse.Namespace) -> int:
-    from styler.formats import write_trajectory
+    from styler.motion.files import write_trajectory
 
     _, blend, styled = _styled(args)
     write_trajectory(styled, args.output)
@@ -121,8 +122,8 @@ def cmd_apply(args: argparse.Namespace) -> int:
 
 
 def cmd_import_bvh(args: argparse.Namespace) -> int:
-    from styler.formats import write_trajectory
-    from styler.mocap import import_bvh
+    from styler.motion.files import write_trajectory
+    from styler.motion.mocap import import_bvh
 
     traj = import_bvh(args.bvh, side=args.side)
     write_trajectory(traj, args.output)
@@ -132,14 +133,14 @@ def cmd_import_bvh(args: argparse.Namespace) -> int:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from styler.formats import read_trajectory
-    from styler.plot import plot_angles
+    from styler.motion.files import read_trajectory
+    from styler.show.plot import plot_angles
 
     neutral, blend, styled = _styled(args)
     reference = read_trajectory(args.reference, side=args.side) if args.reference else None
     torque = None
     if args.torque:
-        from styler.check import required_torques
+        from styler.physics.check import required_torques
 
         torque = required_torques(styled)
     plot_angles(args.output, neutral, styled, reference, joints=args.joints, torque=torque,
@@ -175,7 +176,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def _limits(args: argparse.Namespace):
-    from styler.check import CheckLimits
+    from styler.physics.check import CheckLimits
 
     return CheckLimits(control_rate=args.control_rate, derate=args.derate,
                        velocity_limit=args.velocity_limit, simulate=not args.no_sim)
@@ -183,7 +184,7 @@ def _limits(args: argparse.Namespace):
 
 def _prepare(args: argparse.Namespace):
     from styler.library import Library
-    from styler.playback import prepare
+    from styler.library.prepare import prepare
 
     library = Library()
     neutral = library.gesture(args.gesture)
@@ -210,8 +211,8 @@ def _prepare(args: argparse.Namespace):
 
 
 def _print_prepared(prepared, as_json: bool) -> None:
-    from styler.check import format_report
-    from styler.repair import format_repair
+    from styler.library.repair import format_repair
+    from styler.physics.check import format_report
 
     if as_json:
         doc = prepared.report.to_dict()
@@ -254,8 +255,8 @@ def cmd_play(args: argparse.Namespace) -> int:
         return 1
     import numpy as np
 
-    from styler.arm import JOINTS
-    from styler.sim import simulate
+    from styler.physics.sim import simulate
+    from styler.robot.arm import JOINTS
 
     sim = simulate(motion, control_rate=args.control_rate, hold=0.5)
     goals = motion.at(sim.times)
@@ -267,7 +268,7 @@ def cmd_play(args: argparse.Namespace) -> int:
           f"{JOINTS[worst]} {np.degrees(rmse[worst]):.1f} deg "
           f"(max {np.degrees(err[:, worst].max()):.1f} deg)")
     if args.record:
-        from styler import render
+        from styler.show import render
 
         ghost = prepared.neutral if args.ghost else None
         res = render.record(sim.qpos, sim.times, args.record,
@@ -276,14 +277,14 @@ def cmd_play(args: argparse.Namespace) -> int:
                             fps=args.fps, progress=sys.stderr.isatty())
         print(f"{res.path}: {res.frames} frames at {res.fps:g} fps")
     if args.view:
-        from styler import render
+        from styler.show import render
 
         render.view(sim.qpos, sim.times)
     return 0
 
 
 def cmd_build_emotions(args: argparse.Namespace) -> int:
-    from styler.emotions import build_emotions
+    from styler.library.emotions import build_emotions
 
     for path in build_emotions(Path(args.data), Path(args.output) if args.output else None):
         print(f"{path}: written")
@@ -291,7 +292,7 @@ def cmd_build_emotions(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from styler import evaluate
+    from styler.library import evaluate
 
     data = Path(args.data)
     if not data.is_dir():
@@ -302,7 +303,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                          source=str(data))
     written = []
     if args.output:  # files first: a closed pipe on stdout must not lose them
-        from styler.formats import write_atomic
+        from styler.motion.files import write_atomic
 
         out = Path(args.output)
         figure = evaluate.figure(cases, out.with_suffix(".png"))
@@ -316,7 +317,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_matrix(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from styler import feasibility
+    from styler.library import feasibility
 
     bar = tqdm(desc="checking", unit=" cells", file=sys.stderr,
                disable=not sys.stderr.isatty())
@@ -329,7 +330,7 @@ def cmd_matrix(args: argparse.Namespace) -> int:
     bar.close()
     text = feasibility.markdown(cells)
     if args.output:
-        from styler.formats import write_atomic
+        from styler.motion.files import write_atomic
 
         write_atomic(args.output, text + "\n")
         print(f"{args.output}: written")
@@ -378,7 +379,7 @@ def _add_style_args(p: argparse.ArgumentParser) -> None:
 
 
 def _add_method_args(p: argparse.ArgumentParser) -> None:
-    from styler.transform import COMPONENTS, DEFAULT_COMPONENTS, METHODS
+    from styler.style.transform import COMPONENTS, DEFAULT_COMPONENTS, METHODS
 
     p.add_argument("--method", choices=METHODS, default="styler",
                    help="paper: the faithful method of Amaya et al.; styler (default) adds "

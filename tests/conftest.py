@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from styler.arm import JOINTS, load_arm
-from styler.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import JOINTS, load_arm
 
 
 def minjerk(u: np.ndarray) -> np.ndarray:

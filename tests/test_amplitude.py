@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from styler.amplitude import blend_ratios, chords, deviations, ratios, scale
-from styler.arm import CATEGORIES, CATEGORY_INDEX
+from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
+from styler.style.amplitude import blend_ratios, chords, deviations, ratios, scale
 
 N = 60
 positions = arrays(np.float64, (N, 9), elements=st.floats(-1.0, 1.0))
@@ -87,7 +87,7 @@ def test_real_motion_endpoints_kept():
 
 
 def test_ratios_are_capped_and_angles_stay_valid():
-    from styler.amplitude import RATIO_CAP
+    from styler.style.amplitude import RATIO_CAP
 
     r = ratios(dict.fromkeys(CATEGORIES, 0.01), dict.fromkeys(CATEGORIES, 1.0))
     assert set(r.values()) == {RATIO_CAP}

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import swing
 
-from styler import anchors
-from styler.keyframes import load_gesture
-from styler.transform import learn, style
+from styler.motion.keyframes import load_gesture
+from styler.style import anchors
+from styler.style.transform import learn, style
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 REACH = {"shoulder_flex": 0.6, "elbow_flex": 0.5}

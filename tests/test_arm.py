@@ -5,7 +5,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from styler.arm import CATEGORIES, CATEGORY_INDEX, JOINTS, load_arm
+from styler.robot.arm import CATEGORIES, CATEGORY_INDEX, JOINTS, load_arm
 
 
 def test_joint_order_and_categories():

@@ -12,16 +12,16 @@ from conftest import keyed_motion
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from styler.arm import JOINTS
-from styler.check import (
+from styler.errors import InputError
+from styler.motion.trajectory import Trajectory
+from styler.physics.check import (
     CheckLimits,
     check,
     format_report,
     required_torques,
 )
-from styler.errors import InputError
-from styler.servos import SERVOS
-from styler.trajectory import Trajectory
+from styler.robot.arm import JOINTS
+from styler.robot.servos import SERVOS
 
 G = 9.81
 FAST = CheckLimits(simulate=False)

@@ -9,7 +9,8 @@ import pytest
 from conftest import keyed_motion, swing
 
 from styler.cli import main
-from styler.formats import read_trajectory, read_transform, write_trajectory
+from styler.motion.files import read_trajectory, write_trajectory
+from styler.style.transform_file import read_transform
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 

@@ -39,12 +39,12 @@ from test_hw_stream import (
 )
 
 from hw.config import default_config
-from styler.check import CheckLimits
 from styler.errors import InputError
-from styler.formats import write_trajectory
 from styler.library import Library
-from styler.playback import prepare
-from styler.servos import SERVOS
+from styler.library.prepare import prepare
+from styler.motion.files import write_trajectory
+from styler.physics.check import CheckLimits
+from styler.robot.servos import SERVOS
 
 
 @pytest.fixture

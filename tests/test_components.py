@@ -7,11 +7,11 @@ from conftest import keyed_motion, swing
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from styler import gating, holds, phase, posture, reach, saturation, texture
-from styler.arm import CATEGORY_INDEX, JOINTS, load_arm
-from styler.periods import wrist_speed
-from styler.trajectory import Trajectory
-from styler.transform import LearnSettings, learn, style
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import CATEGORY_INDEX, JOINTS, load_arm
+from styler.style.components import gating, holds, phase, posture, reach, saturation, texture
+from styler.style.periods import wrist_speed
+from styler.style.transform import LearnSettings, learn, style
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 ELBOW, STERNUM = JOINTS.index("elbow_flex"), JOINTS.index("sternum_flex")

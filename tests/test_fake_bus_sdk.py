@@ -14,7 +14,7 @@ import pytest
 
 dxl = pytest.importorskip("dynamixel_sdk")
 
-from styler.arm import load_arm  # noqa: E402
+from styler.robot.arm import load_arm  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 GOAL, PRESENT, TORQUE, RETURN_DELAY = 116, 132, 64, 9

@@ -12,9 +12,9 @@ from hw import units
 from hw.config import default_config
 from hw.fake.bus import FakeBus
 from hw.fake.faults import Faults, parse_faults
-from styler.arm import JOINTS, load_arm
 from styler.errors import InputError
-from styler.servos import SERVOS
+from styler.robot.arm import JOINTS, load_arm
+from styler.robot.servos import SERVOS
 
 GOAL, PRESENT, TORQUE, WATCHDOG, HW_ERROR = 116, 132, 64, 98, 70
 SHUTDOWN, RETURN_DELAY, SRL, MODE, MAX_LIMIT = 63, 9, 68, 11, 48

@@ -9,20 +9,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from styler.arm import JOINTS
 from styler.errors import InputError
-from styler.formats import (
+from styler.motion.files import (
     read_trajectory,
-    read_transform,
     trajectory_from_csv,
     trajectory_from_dict,
     trajectory_to_dict,
     write_atomic,
     write_trajectory,
-    write_transform,
 )
-from styler.trajectory import Trajectory
-from styler.transform import Provenance, Source, learn, style
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import JOINTS
+from styler.style.transform import Provenance, Source, learn, style
+from styler.style.transform_file import read_transform, write_transform
 
 
 @settings(max_examples=25, deadline=None)

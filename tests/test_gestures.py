@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from scipy.signal import find_peaks
 
-from styler.arm import JOINTS, load_arm
-from styler.keyframes import load_gesture
+from styler.motion.keyframes import load_gesture
+from styler.motion.trajectory import Trajectory
 from styler.resources import gestures_dir
-from styler.trajectory import Trajectory
+from styler.robot.arm import JOINTS, load_arm
 
 EXPECTED = ("beckon", "bow", "cheer", "drink", "idle", "knock", "offer", "point", "think", "wave")
 ARM = load_arm()

@@ -28,7 +28,7 @@ from hw.bus import (  # noqa: E402
     latency_warning,
 )
 from hw.config import default_config, parse_config  # noqa: E402
-from styler.arm import JOINTS, load_arm  # noqa: E402
+from styler.robot.arm import JOINTS, load_arm  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 TORQUE, WATCHDOG, GOAL, PRESENT, HARDWARE_ERROR = 64, 98, 116, 132, 70

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from hw.config import default_config, load_config
-from styler.arm import JOINTS, load_arm
 from styler.errors import InputError
+from styler.robot.arm import JOINTS, load_arm
 
 
 def test_default_is_the_built_in_arm():

@@ -12,7 +12,7 @@ from hw import cli
 from hw.config import default_config
 from hw.fake.control_table import FIRMWARE_VERSION
 from hw.scan import ScanEntry, format_scan, scan
-from styler.servos import SERVOS
+from styler.robot.servos import SERVOS
 
 
 @pytest.fixture

@@ -26,11 +26,11 @@ from hw import cli
 from hw.bus import Bus
 from hw.config import default_config
 from hw.stream import Refused, play_hw, stream
-from styler.arm import JOINTS, load_arm
-from styler.check import check
-from styler.formats import write_trajectory
-from styler.playback import prepare
-from styler.trajectory import Trajectory
+from styler.library.prepare import prepare
+from styler.motion.files import write_trajectory
+from styler.motion.trajectory import Trajectory
+from styler.physics.check import check
+from styler.robot.arm import JOINTS, load_arm
 
 RATE = 100.0
 IDS = list(range(1, 10))

@@ -1,4 +1,4 @@
-"""The styler.gesture keyframe format and its compiler (styler.keyframes)."""
+"""The styler.gesture keyframe format and its compiler (styler.motion.keyframes)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from styler.arm import JOINTS, load_arm
 from styler.errors import InputError
-from styler.keyframes import (
+from styler.motion.keyframes import (
     GestureSpec,
     Keyframe,
     compile_keyframes,
@@ -24,6 +23,7 @@ from styler.keyframes import (
     read_gesture_spec,
     write_gesture_spec,
 )
+from styler.robot.arm import JOINTS, load_arm
 
 ARM = load_arm()
 REST = ARM.rest_pose()

@@ -3,12 +3,11 @@
 import numpy as np
 import pytest
 
-from styler import feasibility
 from styler.errors import InputError
-from styler.formats import read_transform
-from styler.library import Library
-from styler.playback import Infeasible
+from styler.library import Library, feasibility
+from styler.library.prepare import Infeasible
 from styler.resources import data_dir, emotions_dir
+from styler.style.transform_file import read_transform
 
 
 def test_names_and_helpful_errors():

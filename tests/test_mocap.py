@@ -20,9 +20,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from styler.arm import JOINTS, load_arm
 from styler.errors import InputError
-from styler.mocap import END_SUFFIX, global_transforms, import_bvh, parse_bvh, read_bvh, retarget
+from styler.motion.mocap import (
+    END_SUFFIX,
+    global_transforms,
+    import_bvh,
+    parse_bvh,
+    read_bvh,
+    retarget,
+)
+from styler.robot.arm import JOINTS, load_arm
 
 J = {name: k for k, name in enumerate(JOINTS)}
 DEG = np.pi / 180

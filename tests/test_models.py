@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from styler.arm import JOINTS, load_arm
-from styler.servos import PWM_LIMIT, SERVOS, TICKS_PER_TURN
+from styler.robot.arm import JOINTS, load_arm
+from styler.robot.servos import PWM_LIMIT, SERVOS, TICKS_PER_TURN
 
 REL = 1e-3
 

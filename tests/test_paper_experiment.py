@@ -2,8 +2,8 @@
 
 Learn an emotion from one content's neutral and emotional takes, apply it to another content's
 neutral take, and compare with that content's captured emotional take, against leaving the
-neutral take unchanged (styler.evaluate). The measured ratios are printed (pytest -s) and in the
-README; the assertions are what the faithful method achieves on this data.
+neutral take unchanged (styler.library.evaluate). The measured ratios are printed (pytest -s) and
+in the README; the assertions are what the faithful method achieves on this data.
 """
 
 import json
@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 from conftest import mocap_dir
 
-from styler import evaluate
-from styler.emotions import build_emotions
-from styler.formats import read_transform
-from styler.mocap import import_bvh
+from styler.library import evaluate
+from styler.library.emotions import build_emotions
+from styler.motion.mocap import import_bvh
 from styler.resources import emotions_dir
-from styler.transform import learn, style
+from styler.style.transform import learn, style
+from styler.style.transform_file import read_transform
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from styler.errors import InputError
-from styler.periods import Segmentation, longest, period_pairs, segment
+from styler.style.periods import Segmentation, longest, period_pairs, segment
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from styler import render
-from styler.arm import JOINTS, load_arm
 from styler.errors import InputError
+from styler.robot.arm import JOINTS, load_arm
+from styler.show import render
 
 W, H = 160, 120
 ARM = load_arm()
@@ -270,8 +270,8 @@ def test_renders_headless_whatever_mujoco_was_imported_with(tmp_path):
                                          env.get("PYTHONPATH", "")])
     script = (
         "import mujoco, numpy as np\n"
-        "from styler.arm import load_arm\n"
-        "from styler.render import record\n"
+        "from styler.robot.arm import load_arm\n"
+        "from styler.show.render import record\n"
         "q = np.stack([load_arm().rest_pose()] * 2)\n"
         f"print(record(q, np.array([0.0, 0.2]), {str(tmp_path / 'a.mp4')!r}, fps=10,"
         " size=(64, 48)).frames)\n"

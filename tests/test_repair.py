@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from conftest import keyed_motion
 
-from styler.arm import JOINTS
-from styler.check import CheckLimits, check
 from styler.errors import InputError
-from styler.repair import repair, slowed
+from styler.library.repair import repair, slowed
+from styler.physics.check import CheckLimits, check
+from styler.robot.arm import JOINTS
 
 J = {name: i for i, name in enumerate(JOINTS)}
 FAST = CheckLimits(simulate=False)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from conftest import keyed_motion
 
-from styler.arm import JOINTS
 from styler.errors import InputError
-from styler.sim import simulate
-from styler.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory
+from styler.physics.sim import simulate
+from styler.robot.arm import JOINTS
 
 J = {name: i for i, name in enumerate(JOINTS)}
 G = 9.81

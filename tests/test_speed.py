@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from styler.speed import (
+from styler.style.speed import (
     BINS,
     TEMPO_CAP,
     SpeedTemplate,
@@ -92,11 +92,11 @@ def test_ratio_mode_keeps_the_profile_when_the_ratio_is_flat():
 @pytest.fixture()
 def no_taper(monkeypatch):
     """The pure method: the density ratio applied up to the period ends."""
-    monkeypatch.setattr("styler.speed.TAPER", 1e-9)
+    monkeypatch.setattr("styler.style.speed.TAPER", 1e-9)
 
 
 def test_taper_keeps_the_own_timing_at_period_ends():
-    from styler.speed import TAPER, stretch
+    from styler.style.speed import TAPER, stretch
 
     n, e = tmpl(np.ones(BINS), 1.0), tmpl(np.linspace(0.2, 5.0, BINS), 1.0)
     s = np.array([0.0, TAPER / 2, 0.5, 1 - TAPER / 2, 1.0])

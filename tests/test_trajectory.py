@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from conftest import swing
 
-from styler.arm import JOINTS
 from styler.errors import InputError
-from styler.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import JOINTS
 
 
 def test_immutable():

@@ -6,11 +6,11 @@ from conftest import keyed_motion, swing
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from styler import amplitude
-from styler.arm import CATEGORIES
 from styler.errors import InputError
-from styler.periods import segment
-from styler.transform import (
+from styler.robot.arm import CATEGORIES
+from styler.style import amplitude
+from styler.style.periods import segment
+from styler.style.transform import (
     COMPONENTS,
     MAX_INTENSITY,
     METHODS,

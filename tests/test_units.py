@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hw import units
-from styler.servos import SERVOS
+from styler.robot.servos import SERVOS
 
 TICK = 2 * math.pi / 4096  # rad per tick, from the e-manual's 4096 ticks per turn
 

@@ -2,7 +2,7 @@
 
 Addresses, sizes, access, initial values and ranges from the ROBOTIS e-manual pages of the
 XM540-W270, XM430-W350, XL430-W250 and XC330-T288; the model number and default Position P
-Gain come from the servo registry (styler.servos). Indirect addresses and external ports are
+Gain come from the servo registry (styler.robot.servos). Indirect addresses and external ports are
 not emulated: reading them returns zeros, writing them is an access error.
 """
 
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from functools import cache, cached_property
 from itertools import pairwise
 
-from styler.servos import SERVOS, Servo
+from styler.robot.servos import SERVOS, Servo
 
 FIRMWARE_VERSION = 48
 """Firmware reported by ping and address 6 (any ≥ 38 has Bus Watchdog and Drive Mode)."""

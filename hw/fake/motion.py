@@ -1,4 +1,5 @@
-"""The emulated servos' motion: the MuJoCo arm (styler.arm) run in real time under servo control.
+"""The emulated servos' motion: the MuJoCo arm (styler.robot.arm) run in real time under
+servo control.
 
 Each joint's position actuator (the MJCF's kp, ±stall-torque forcerange and back-EMF damping
 reproduce the servo's position law and torque-speed line) tracks a reference that follows the
@@ -27,8 +28,8 @@ from hw.fake.servo import (
     Drive,
     Feedback,
 )
-from styler.arm import JOINTS, Arm, load_arm
-from styler.servos import PWM_LIMIT
+from styler.robot.arm import JOINTS, Arm, load_arm
+from styler.robot.servos import PWM_LIMIT
 
 ACCELERATION_UNIT = 214.577 * 2.0 * math.pi / 3600.0
 """Profile Acceleration unit (214.577 rev/min²) in rad/s²."""

@@ -1,0 +1,153 @@
+"""Gestures and emotions by name: the built-in library plus user folders and plain file paths.
+
+A gesture is a neutral motion: a keyframe file (`styler.gesture`), a trajectory file (JSON, CSV)
+or a BVH capture. An emotion is a transform file (`styler.transform`); `neutral` is
+the identity.
+Names are looked up in the user folders first, then in the built-in `trajectories/`.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+from styler.errors import InputError
+from styler.library.emotions import RECIPES
+from styler.motion.files import read_trajectory
+from styler.motion.trajectory import Trajectory
+from styler.resources import emotions_dir, gestures_dir
+from styler.style.transform import Blend, Transform, parse_blend
+from styler.style.transform_file import read_transform
+
+NEUTRAL = "neutral"
+"""The identity emotion."""
+
+
+def _is_path(name: str) -> bool:
+    return "/" in name or "\\" in name or Path(name).suffix.lower() in (".json", ".csv", ".bvh")
+
+
+def _file_format(path: Path) -> str | None:
+    if path.suffix.lower() != ".json":
+        return None
+    try:
+        return json.loads(path.read_text()).get("format")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+@lru_cache(maxsize=256)
+def _load_gesture_file(path: str, mtime: float) -> Trajectory:
+    p = Path(path)
+    if _file_format(p) == "styler.gesture":
+        from styler.motion.keyframes import load_gesture
+
+        return load_gesture(p)
+    return read_trajectory(p)
+
+
+@lru_cache(maxsize=256)
+def _load_emotion_file(path: str, mtime: float) -> Transform:
+    return read_transform(path)
+
+
+@dataclass(frozen=True)
+class Library:
+    """Where gestures and emotions are found: user folders first, then the built-in ones."""
+
+    gesture_dirs: tuple[Path, ...] = field(default_factory=tuple)
+    emotion_dirs: tuple[Path, ...] = field(default_factory=tuple)
+    builtin: bool = True
+
+    def _dirs(self, user: Sequence[Path], builtin: Path) -> list[Path]:
+        return [Path(d) for d in user] + ([builtin] if self.builtin else [])
+
+    def gesture_names(self) -> list[str]:
+        """Names of the gestures in the library folders."""
+        return _names(self._dirs(self.gesture_dirs, gestures_dir()), ("*.json", "*.csv"))
+
+    def emotion_names(self) -> list[str]:
+        """Names of the emotions in the library folders, `neutral` first."""
+        names = _names(self._dirs(self.emotion_dirs, emotions_dir()), ("*.json",))
+        return [NEUTRAL, *(n for n in names if n != Path(RECIPES).stem)]
+
+    def gesture(self, name: str) -> Trajectory:
+        """A neutral gesture by name or file path (compiled gestures are cached)."""
+        path = self._find(name, self._dirs(self.gesture_dirs, gestures_dir()),
+                          (".json", ".csv"), "gesture", self.gesture_names)
+        return _load_gesture_file(str(path), path.stat().st_mtime)
+
+    def emotion(self, name: str) -> Transform | None:
+        """An emotion transform by name or file path; None for `neutral`."""
+        if name == NEUTRAL:
+            return None
+        path = self._find(name, self._dirs(self.emotion_dirs, emotions_dir()), (".json",),
+                          "emotion", self.emotion_names)
+        return _load_emotion_file(str(path), path.stat().st_mtime)
+
+    def blend(self, spec: str) -> Blend:
+        """An emotion or blend such as `angry@0.6+tired@0.4` (names or transform files)."""
+        return parse_blend(spec, self.emotion)
+
+    def style(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0,
+              **options) -> Trajectory:
+        """The gesture styled with an emotion or blend (`angry@0.6+tired@0.4`); options go to
+        `styler.style.transform.style` (parts, speed_mode, rate, method, components)."""
+        from styler.style.transform import style
+
+        return style(self.gesture(gesture), self.blend(emotion), intensity, **options)
+
+    def check(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0, *,
+              fix: bool = False, **options):
+        """Style and check in MuJoCo: a `styler.library.prepare.Prepared` (report, playable)."""
+        from styler.library.prepare import prepare
+
+        return prepare(self.gesture(gesture), self.blend(emotion), intensity, fix=fix,
+                       **options)
+
+    def play(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0, *,
+             backend: str = "sim", fix: bool = False, port: str | None = None, **options):
+        """Style, check and play: in MuJoCo (`backend="sim"`, returns the simulation) or on
+        the servos (`backend="hw"`, needs `port`). Raises `Infeasible` when the check fails."""
+        from styler.library.prepare import Infeasible
+
+        prepared = self.check(gesture, emotion, intensity, fix=fix)
+        if prepared.playable is None:
+            raise Infeasible(prepared)
+        if backend == "sim":
+            from styler.physics.sim import simulate
+
+            return simulate(prepared.playable, **options)
+        if backend == "hw":
+            if not port:
+                raise InputError("playing on hardware needs a port", field="port")
+            from hw.stream import play_hw
+
+            return play_hw(prepared, port, **options)
+        raise InputError(f"unknown backend {backend!r}; use sim or hw", field="backend")
+
+    def _find(self, name, dirs, suffixes, kind, names) -> Path:
+        if _is_path(name):
+            path = Path(name)
+            if not path.exists():
+                raise InputError("file not found", source=name)
+            return path
+        for d in dirs:
+            for s in suffixes:
+                if (d / f"{name}{s}").exists():
+                    return d / f"{name}{s}"
+        raise InputError(f"unknown {kind} {name!r}; known: {', '.join(names()) or 'none'}",
+                         field=kind)
+
+
+def _names(dirs: Sequence[Path], patterns: Sequence[str]) -> list[str]:
+    seen: list[str] = []
+    for d in dirs:
+        for pattern in patterns:
+            for p in sorted(d.glob(pattern)):
+                if p.stem not in seen:
+                    seen.append(p.stem)
+    return seen

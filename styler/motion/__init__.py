@@ -1,0 +1,1 @@
+"""Motion as data: Trajectory, trajectory files, keyframed gestures, capture import."""

@@ -1,0 +1,213 @@
+"""Trajectory files: JSON or CSV (a versioned schema), and the atomic writes every file uses.
+
+Trajectory JSON (`"format": "styler.trajectory"`, version 1):
+    {"format": "styler.trajectory", "version": 1, "joints": [9 names],
+     "times": [s, ...], "positions": [[rad x 9], ...],
+     "boundaries": [s, ...] (optional), "metadata": {...} (optional)}
+Trajectory CSV: header `time,<the 9 joint names>` (any column order), seconds and radians;
+lines starting with `#` are comments.
+The extension picks the format (.json, .csv; .bvh is read through styler.motion.mocap).
+Transform files are styler.style.transform_file.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from styler.errors import InputError
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import JOINTS
+
+TRAJECTORY_FORMAT = "styler.trajectory"
+VERSION = 1
+"""Version of the trajectory schema."""
+
+def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str) -> Path:
+    """Write text to `path` through a temporary file in the same folder, then rename.
+
+    A failure leaves the previous file (or no file) in place, never a half-written one.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.chmod(tmp, file_mode())  # mkstemp makes it private; a written file is not
+        with os.fdopen(fd, "w", newline="") as f:
+            if isinstance(write, str):
+                f.write(write)
+            else:
+                write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def file_mode() -> int:
+    """The permissions a newly created file gets here (0o666 less the umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def sha256_file(path: str | Path) -> str:
+    """Hex SHA-256 of a file's bytes (provenance of learned transforms)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def read_document(path: Path, expected: str, versions: tuple[int, ...] = (VERSION,)
+                  ) -> dict[str, Any]:
+    """A versioned JSON document of format `expected`, or InputError naming the file."""
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputError("file not found", source=str(path)) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise InputError(f"not valid JSON ({e})", source=str(path)) from None
+    if not isinstance(doc, dict) or doc.get("format") != expected:
+        raise InputError(f"not a {expected} file (\"format\" should be {expected!r})",
+                         source=str(path), field="format")
+    if doc.get("version") not in versions:
+        raise InputError(f"unsupported version {doc.get('version')!r} (this styler reads "
+                         f"{', '.join(map(str, versions))})", source=str(path), field="version")
+    return doc
+
+
+def required(doc: dict[str, Any], key: str, source: str) -> Any:
+    """doc[key], or InputError naming the missing field."""
+    if key not in doc:
+        raise InputError("missing", source=source, field=key)
+    return doc[key]
+
+
+# --- trajectories -------------------------------------------------------------------------
+
+
+def trajectory_to_dict(traj: Trajectory) -> dict[str, Any]:
+    """The JSON document of a trajectory."""
+    doc: dict[str, Any] = {
+        "format": TRAJECTORY_FORMAT,
+        "version": VERSION,
+        "joints": list(JOINTS),
+        "times": [round(float(t), 9) for t in traj.times],
+        "positions": [[round(float(v), 9) for v in row] for row in traj.positions],
+    }
+    if traj.boundaries:
+        doc["boundaries"] = [round(b, 9) for b in traj.boundaries]
+    if traj.metadata:
+        doc["metadata"] = dict(traj.metadata)
+    return doc
+
+
+def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
+    """A trajectory from its JSON document; columns are reordered to the model's joint order."""
+    joints = required(doc, "joints", source)
+    try:
+        positions = np.asarray(required(doc, "positions", source), dtype=float)
+        times = np.asarray(required(doc, "times", source), dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("times and positions must be numbers", source=source,
+                         field="positions") from None
+    if positions.ndim != 2 or positions.shape[1] != len(joints):
+        raise InputError(f"each row must have {len(joints)} values, one per joint",
+                         source=source, field="positions")
+    positions = _reorder(list(joints), positions, source, "joints")
+    try:
+        return Trajectory(times, positions, boundaries=doc.get("boundaries"),
+                          metadata=doc.get("metadata") or {})
+    except InputError as e:
+        raise e.at(source) from None
+
+
+def _reorder(names: list[str], values: np.ndarray, source: str, field: str) -> np.ndarray:
+    missing = [j for j in JOINTS if j not in names]
+    unknown = [j for j in names if j not in JOINTS]
+    if unknown:
+        raise InputError(f"unknown joint {unknown[0]!r} (joints: {', '.join(JOINTS)})",
+                         source=source, field=field)
+    if missing:
+        raise InputError(f"missing joint {missing[0]!r}", source=source, field=field)
+    if len(set(names)) != len(names):
+        raise InputError("a joint appears twice", source=source, field=field)
+    return values[:, [names.index(j) for j in JOINTS]]
+
+
+def trajectory_to_csv(traj: Trajectory, f: io.TextIOBase) -> None:
+    """Write `time,<joints>` rows (seconds, radians)."""
+    w = csv.writer(f, lineterminator="\n")
+    w.writerow(["time", *JOINTS])
+    for t, row in zip(traj.times, traj.positions, strict=True):
+        w.writerow([f"{t:.9g}", *(f"{v:.9g}" for v in row)])
+
+
+def trajectory_from_csv(text: str, source: str = "") -> Trajectory:
+    """A trajectory from CSV text with header `time,<the 9 joint names>`."""
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise InputError("empty file", source=source)
+    rows = list(csv.reader(lines))
+    header = [h.strip() for h in rows[0]]
+    if not header or header[0] != "time":
+        raise InputError("first column must be 'time'", source=source, field="header")
+    try:
+        data = np.array([[float(v) for v in r] for r in rows[1:]], dtype=float)
+    except ValueError as e:
+        line = next(i for i, r in enumerate(rows[1:], start=2) if not _numeric(r))
+        raise InputError(f"line {line}: {e}", source=source) from None
+    if data.ndim != 2 or data.shape[1] != len(header):
+        raise InputError(f"every row needs {len(header)} values", source=source)
+    positions = _reorder(header[1:], data[:, 1:], source, "header")
+    try:
+        return Trajectory(data[:, 0], positions)
+    except InputError as e:
+        raise e.at(source) from None
+
+
+def _numeric(row: list[str]) -> bool:
+    try:
+        [float(v) for v in row]
+    except ValueError:
+        return False
+    return True
+
+
+def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
+    """Read a trajectory from .json, .csv or .bvh (retargeted onto the arm)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if not path.exists():
+        raise InputError("file not found", source=str(path))
+    if suffix == ".bvh":
+        from styler.motion.mocap import import_bvh
+
+        return import_bvh(path, side=side)
+    if suffix == ".json":
+        traj = trajectory_from_dict(read_document(path, TRAJECTORY_FORMAT), str(path))
+    elif suffix == ".csv":
+        traj = trajectory_from_csv(path.read_text(), str(path))
+    else:
+        raise InputError(f"unknown extension {suffix!r}; use .json, .csv or .bvh",
+                         source=str(path))
+    return traj.replace(metadata={"source": path.name, **traj.metadata})
+
+
+def write_trajectory(traj: Trajectory, path: str | Path) -> Path:
+    """Write a trajectory; the extension (.json or .csv) picks the format."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".json":
+        return write_atomic(path, json.dumps(trajectory_to_dict(traj), indent=1) + "\n")
+    if suffix == ".csv":
+        return write_atomic(path, lambda f: trajectory_to_csv(traj, f))
+    raise InputError(f"unknown extension {suffix!r}; use .json or .csv", source=str(path))

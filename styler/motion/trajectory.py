@@ -1,0 +1,124 @@
+"""Trajectory: an immutable joint trajectory of the arm, validated on construction."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from styler.errors import InputError
+from styler.robot.arm import JOINTS
+
+MAX_ABS_ANGLE = 2 * np.pi
+"""Largest joint angle accepted, rad: larger values are almost surely degrees."""
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Joint positions of the 9-DOF arm over time.
+
+    `times` (n,) in seconds, strictly increasing; `positions` (n, 9) in radians, columns in
+    `styler.robot.arm.JOINTS` order. `boundaries` are optional user-given basic-period boundary
+    times (interior instants, seconds); `metadata` is free-form provenance (name, source file, ...).
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    boundaries: tuple[float, ...] | None = None
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+    joints: tuple[str, ...] = JOINTS
+
+    def __post_init__(self) -> None:
+        times = _frozen(self.times)
+        positions = _frozen(self.positions)
+        if tuple(self.joints) != JOINTS:
+            raise InputError(f"joints must be {', '.join(JOINTS)} in this order", field="joints")
+        if times.ndim != 1 or len(times) < 2:
+            raise InputError("need at least 2 time stamps", field="times")
+        if positions.shape != (len(times), len(JOINTS)):
+            raise InputError(
+                f"shape {positions.shape}, expected ({len(times)}, {len(JOINTS)})",
+                field="positions",
+            )
+        if not np.all(np.isfinite(times)):
+            raise InputError("non-finite time stamp", field="times")
+        bad = ~np.isfinite(positions)
+        if bad.any():
+            k, j = np.argwhere(bad)[0]
+            raise InputError(f"non-finite value at frame {k}", field=JOINTS[j])
+        steps = np.diff(times)
+        if np.any(steps <= 0):
+            k = int(np.argmax(steps <= 0)) + 1
+            raise InputError(f"time must strictly increase (frame {k}: {times[k]:g} s)",
+                             field="times")
+        big = np.abs(positions) > MAX_ABS_ANGLE
+        if big.any():
+            k, j = np.argwhere(big)[0]
+            raise InputError(
+                f"{positions[k, j]:g} at frame {k} is not a plausible angle in radians "
+                "(degrees given?)",
+                field=JOINTS[j],
+            )
+        bounds = None
+        if self.boundaries is not None:
+            bounds = tuple(sorted(float(b) for b in self.boundaries))
+            if any(not (times[0] < b < times[-1]) for b in bounds):
+                raise InputError(
+                    f"boundaries must lie inside ({times[0]:g}, {times[-1]:g}) s",
+                    field="boundaries",
+                )
+        object.__setattr__(self, "times", times)
+        object.__setattr__(self, "positions", positions)
+        object.__setattr__(self, "boundaries", bounds)
+        object.__setattr__(self, "metadata", dict(self.metadata))
+        object.__setattr__(self, "joints", JOINTS)
+
+    @property
+    def duration(self) -> float:
+        """Length in seconds."""
+        return float(self.times[-1] - self.times[0])
+
+    @property
+    def rate(self) -> float:
+        """Frame rate in Hz (from the median frame step)."""
+        return float(1.0 / np.median(np.diff(self.times)))
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def spline(self) -> CubicSpline:
+        """C² cubic spline through the frames (not-a-knot), for values and derivatives."""
+        return CubicSpline(self.times, self.positions, axis=0)
+
+    def at(self, times: np.ndarray) -> np.ndarray:
+        """Positions (len(times), 9) interpolated smoothly at arbitrary times."""
+        t = np.clip(np.asarray(times, dtype=float), self.times[0], self.times[-1])
+        return self.spline()(t)
+
+    def resample(self, rate: float) -> Trajectory:
+        """The same motion sampled at `rate` Hz, keeping the first and last instant."""
+        if not rate > 0:
+            raise InputError(f"rate must be positive, got {rate:g}", field="rate")
+        n = max(2, round(self.duration * rate) + 1)
+        times = np.linspace(self.times[0], self.times[-1], n)
+        return self.replace(times=times, positions=self.at(times))
+
+    def replace(self, **changes: Any) -> Trajectory:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def shifted_to_zero(self) -> Trajectory:
+        """The same motion with time starting at 0 (boundaries shifted too)."""
+        t0 = float(self.times[0])
+        bounds = None if self.boundaries is None else tuple(b - t0 for b in self.boundaries)
+        return self.replace(times=self.times - t0, boundaries=bounds)

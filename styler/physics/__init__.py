@@ -1,0 +1,1 @@
+"""Whether the arm can do a motion: the MuJoCo check and the servo simulation."""

@@ -1,0 +1,1 @@
+"""The arm: joint names and categories, kinematics from models/arm9.xml, the servo registry."""

@@ -1,0 +1,1 @@
+"""Playing checked motions on a backend (MuJoCo or the servos)."""

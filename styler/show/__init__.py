@@ -1,0 +1,1 @@
+"""Pictures of motion: MuJoCo rendering (MP4/GIF, viewer) and plots."""

@@ -1,0 +1,1 @@
+"""The emotional transform: basic periods, the paper's speed and amplitude parts, learn/style."""

@@ -1,0 +1,95 @@
+"""The spatial amplitude transform: how far each joint group swings from its period's chord.
+
+For category i and a basic period with time normalised to t ∈ [0, 1], the chord is the straight
+line θ(0)(1 − t) + θ(1)t between the period's start and end pose, and
+
+    d = max_t ‖θ(t) − chord(t)‖        (method.md, eq. 5; Euclidean over the category's joints)
+
+Applying a ratio r = d_E/d_N to a new motion: θ_gen = chord + r·(θ − chord) (eq. 6), with the
+chord through the *new* motion's own period endpoints, so every period keeps its start and end
+pose and the styled motion stays continuous. Blends and intensity multiply ratios as powers:
+r = Π_e r_e^w_e (intensity 0 gives 1, never a negative ratio).
+
+One decision beyond the paper: straight chords meet at a corner at every period boundary, so
+chord + r·(θ − chord) jumps in velocity there by (1 − r) times the change of chord slope (a
+kink the servos feel as a torque spike). The chord used here is the monotone cubic (PCHIP)
+through the period endpoints: the straight chord itself for a single period, the same
+endpoints always, and smooth across boundaries. At the motion's first and last pose the chord
+starts and ends at rest, as a gesture (and a capture's idle start) does, instead of PCHIP's
+extrapolated end slope: otherwise the motion, still at rest while the chord has already set
+off, deviates backwards, and a ratio above 1 throws the limb the wrong way at the start (into
+the body). The chord depends on the period endpoints only, so scaling is exact. Learning
+measures d from the same curve.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
+
+from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
+
+MIN_AMPLITUDE = 1e-3
+"""Chord deviation (rad) below which a category counts as still: its ratio is 1."""
+
+RATIO_CAP = 4.0
+"""Largest amplitude ratio (and inverse) learned: beyond it a capture pair says more about a
+still neutral take than about the emotion."""
+
+
+def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """Per frame, the chord of its basic period through the period endpoints (see above)."""
+    if len(bounds) == 2:
+        t = (times - times[0]) / (times[-1] - times[0])
+        return positions[0] * (1 - t)[:, None] + positions[-1] * t[:, None]
+    knots = times[bounds]
+    slopes = PchipInterpolator(knots, positions[bounds], axis=0).derivative()(knots)
+    slopes[[0, -1]] = 0.0
+    return CubicHermiteSpline(knots, positions[bounds], slopes, axis=0)(times)
+
+
+def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """d per (period, category): the largest distance from the period's chord (rad)."""
+    off = positions - chords(times, positions, bounds)
+    out = np.zeros((len(bounds) - 1, len(CATEGORIES)))
+    for c, idx in enumerate(CATEGORY_INDEX.values()):
+        dist = np.linalg.norm(off[:, idx], axis=1)
+        out[:, c] = np.maximum.reduceat(dist, bounds[:-1])[: len(bounds) - 1]
+    return out
+
+
+def ratios(d_neutral: Mapping[str, float], d_emotional: Mapping[str, float]) -> dict[str, float]:
+    """d_E/d_N per category, within [1/RATIO_CAP, RATIO_CAP]; 1 where the neutral category does
+    not move (d_N ≈ 0)."""
+    return {
+        c: (float(np.clip(d_emotional[c] / d_neutral[c], 1 / RATIO_CAP, RATIO_CAP))
+            if d_neutral[c] > MIN_AMPLITUDE else 1.0)
+        for c in CATEGORIES
+    }
+
+
+def blend_ratios(terms: Sequence[tuple[Mapping[str, float], float]]) -> dict[str, float]:
+    """Combine weighted ratio sets as Π r^w per category."""
+    return {
+        c: float(np.exp(sum(w * np.log(max(r[c], 1e-9)) for r, w in terms))) for c in CATEGORIES
+    }
+
+
+def scale(
+    times: np.ndarray,
+    positions: np.ndarray,
+    bounds: np.ndarray,
+    category_ratio: Mapping[str, float],
+) -> np.ndarray:
+    """Positions with each category's deviation from its period chord scaled by its ratio.
+
+    Angles beyond ±π, far outside every joint's range, are clipped there so the result stays a
+    valid trajectory; the physics check reports them as limit violations.
+    """
+    chord = chords(times, positions, bounds)
+    gain = np.ones(positions.shape[1])
+    for c, idx in CATEGORY_INDEX.items():
+        gain[idx] = category_ratio.get(c, 1.0)
+    return np.clip(chord + (positions - chord) * gain, -np.pi, np.pi)

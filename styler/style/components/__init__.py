@@ -1,0 +1,1 @@
+"""Components beyond the paper: one file each, behind one interface (`base.Component`)."""

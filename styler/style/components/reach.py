@@ -1,0 +1,47 @@
+"""Reach: how far each joint group strays from the line between the motion's first and last pose.
+
+The per-period amplitude transform keeps every period's endpoints, and periods end at the
+extreme poses, so the extremes never change. Reach measures a category's excursion from the
+chord of the *whole take* (its rest-to-rest line) as an RMS over time and frames, and scales it:
+θ' = chord + k·(θ − chord). The first and last pose stay; every pose in between moves.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
+
+MIN_SPREAD = 1e-3
+"""RMS excursion (rad) below which a category counts as still: its ratio is 1."""
+
+RATIO_CAP = 3.0
+"""Largest reach ratio (and inverse) learned."""
+
+
+def chord(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """The straight line from the first to the last pose, per frame."""
+    u = ((times - times[0]) / (times[-1] - times[0]))[:, None]
+    return positions[0] * (1 - u) + positions[-1] * u
+
+
+def spreads(times: np.ndarray, positions: np.ndarray) -> dict[str, float]:
+    """RMS over time of each category's distance from the whole-take chord (rad)."""
+    off = positions - chord(times, positions)
+    dt = np.gradient(times)
+    return {c: float(np.sqrt(np.sum(np.sum(off[:, idx] ** 2, axis=1) * dt) / np.sum(dt)))
+            for c, idx in CATEGORY_INDEX.items()}
+
+
+def ratios(neutral: Mapping[str, float], emotional: Mapping[str, float]) -> dict[str, float]:
+    """Spread ratio E/N per category, within [1/RATIO_CAP, RATIO_CAP]; 1 where N is still."""
+    return {c: (float(np.clip(emotional[c] / neutral[c], 1 / RATIO_CAP, RATIO_CAP))
+                if neutral[c] > MIN_SPREAD else 1.0) for c in CATEGORIES}
+
+
+def scale(times: np.ndarray, positions: np.ndarray, gain: np.ndarray) -> np.ndarray:
+    """Positions with their excursion from the whole-take chord scaled per joint by `gain`."""
+    line = chord(times, positions)
+    return line + (positions - line) * gain[None, :]

@@ -1,0 +1,498 @@
+"""Transform: an emotion learned from a neutral and an emotional capture, and how to apply it.
+
+`learn(neutral, emotional)` extracts the speed templates (frame distributions of each take's
+longest basic period) and the per-category amplitudes (chord deviations). `style(motion, emotion)`
+applies one emotion, or a blend such as `angry@0.6+tired@0.4`, to any neutral motion.
+
+Intensity: 0 is the neutral input, 1 the learned emotion, values in between interpolate and values
+above 1 extrapolate, up to MAX_INTENSITY. Both parts take intensity as an exponent (density
+ratios, duration ratio and amplitude ratios are raised to the power w), so intensity 0 is exactly
+the identity and no intensity can produce a negative ratio. A blend multiplies its terms.
+
+Methods. `method="paper"` is the faithful method: the two parts above and nothing else.
+`method="styler"` (the default) adds the components beyond the paper, each learned from the same
+pair (`Components`) and each switchable by name (`COMPONENTS`): tempo, holds, posture, reach,
+phase, texture, gating, saturation (one module each; see there). Ratios enter as powers of the
+weight, offsets and lags in proportion to it; gating multiplies each term's weight by the
+similarity of the new motion to the transform's source, per category. With no component the
+styler method is the paper method, bit for bit. With any, a gesture's anchors (poses where the
+hand meets the world, styler.style.anchors) are kept exactly.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
+from typing import Literal, get_args
+
+import numpy as np
+
+from styler.errors import InputError
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import CATEGORIES, Arm, load_arm, per_joint
+from styler.style import amplitude, anchors, speed
+from styler.style.alignment import align, map_time
+from styler.style.components import gating, holds, phase, posture, reach, saturation, tempo, texture
+from styler.style.periods import (
+    Segmentation,
+    characteristic_time,
+    longest,
+    segment,
+    wrist_path,
+    wrist_speed,
+)
+from styler.style.speed import SpeedMode, SpeedTemplate
+
+WARP_SMOOTHING = 0.5
+"""Low-pass of the time warp, in characteristic times τc of the motion (see speed.retime)."""
+
+MAX_INTENSITY = 2.0
+"""Largest intensity (weight) accepted for one emotion: beyond it extrapolation is unreliable."""
+
+PARTS = ("speed", "amplitude")
+"""The parts of a transform that `style` can apply."""
+
+COMPONENTS = ("tempo", "holds", "posture", "reach", "phase", "texture", "gating", "saturation")
+"""The components beyond the paper that `style` can add (method "styler")."""
+
+DEFAULT_COMPONENTS = ("tempo", "posture", "texture", "gating", "saturation")
+"""The components method "styler" applies unless told otherwise, chosen by measurement on the
+leave-one-content-out experiment (docs/validation.md): holds, reach and phase, alone or added
+to these, did not bring the styled motion closer to the captured emotion there."""
+
+METHODS = ("paper", "styler")
+
+AmplitudeSource = Literal["mean", "longest"]
+TemplatePeriod = Literal["matched", "longest"]
+Method = Literal["paper", "styler"]
+
+
+@dataclass(frozen=True)
+class LearnSettings:
+    """How a transform was learned: segmentation, which periods give the speed templates and
+    the amplitude ratio.
+
+    `template_period`: "longest" takes each take's own longest basic period; "matched" takes the
+    neutral take's longest period and, in the emotional take, the same phase of the action
+    (found by dynamic time warping of the two takes and snapped to its period boundaries). The
+    paper's takes had one-to-one periods, where both readings agree.
+    """
+
+    segmentation: Segmentation = Segmentation()
+    amplitude_source: AmplitudeSource = "mean"  # mean of d over all periods, or the longest one
+    template_period: TemplatePeriod = "matched"
+    tempo_source: tempo.TempoSource = "both"  # see styler.style.components.tempo
+
+    def __post_init__(self) -> None:
+        if self.tempo_source not in get_args(tempo.TempoSource):
+            raise InputError(f"unknown tempo source {self.tempo_source!r}; use "
+                             f"{', '.join(get_args(tempo.TempoSource))}", field="tempo_source")
+        if self.amplitude_source not in ("mean", "longest"):
+            raise InputError(f"unknown amplitude source {self.amplitude_source!r}; use mean or "
+                             "longest", field="amplitude_source")
+        if self.template_period not in ("matched", "longest"):
+            raise InputError(f"unknown template period {self.template_period!r}; use matched "
+                             "or longest", field="template_period")
+
+
+@dataclass(frozen=True)
+class Source:
+    """One capture a transform was learned from."""
+
+    role: str  # "neutral" or "emotional"
+    file: str
+    sha256: str
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a transform comes from, and under which terms it may be used."""
+
+    sources: tuple[Source, ...] = ()
+    styler_version: str = ""
+    attribution: str = ""
+    license: str = ""
+    command: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class Components:
+    """What the components beyond the paper learned from a take pair (see each module)."""
+
+    tempo: float  # T_E/T_N (tempo.py)
+    move_ratio: float  # moving time M_E/M_N (holds.py)
+    hold_ratio: float  # held time H_E/H_N (holds.py)
+    posture: np.ndarray  # (9,) mean-pose offset E − N, rad (posture.py)
+    reach: dict[str, float]  # whole-take spread ratio E/N per category (reach.py)
+    phase: dict[str, float]  # change of lag behind the shoulder, share of duration (phase.py)
+    speed_ratio: float  # mean joint speed E/N (texture.py)
+    source: gating.Descriptor  # the neutral take's pose and spread per joint (gating.py)
+
+
+def learn_components(neutral: Trajectory, emotional: Trajectory, speeds: tuple[np.ndarray, ...],
+                     source: tempo.TempoSource = "both",
+                     periods: tuple[int, int] = (1, 1)) -> Components:
+    """The components' parameters from a pair; `speeds` are the takes' wrist speeds per frame,
+    `periods` their numbers of basic periods."""
+    timing = [holds.timing(v, t.times) for v, t in zip(speeds, (neutral, emotional),
+                                                        strict=True)]
+    move, hold = holds.ratios(*timing)
+    if source == "matched":
+        ratio = tempo.matched_ratio(neutral, emotional, ~holds.held(speeds[0], neutral.times))
+    else:
+        ratio = tempo.ratio(neutral, emotional, periods, source)
+    lag_n, lag_e = (phase.lags(t.times, t.positions) for t in (neutral, emotional))
+    v_n, v_e = (texture.mean_speed(t.times, t.positions) for t in (neutral, emotional))
+    return Components(
+        tempo=ratio,
+        move_ratio=move,
+        hold_ratio=hold,
+        posture=posture.offset((neutral.times, neutral.positions),
+                               (emotional.times, emotional.positions)),
+        reach=reach.ratios(reach.spreads(neutral.times, neutral.positions),
+                           reach.spreads(emotional.times, emotional.positions)),
+        phase={c: lag_e[c] - lag_n[c] for c in CATEGORIES},
+        speed_ratio=float(np.clip(v_e / v_n, 1 / tempo.TEMPO_CAP, tempo.TEMPO_CAP))
+        if v_n > 0 else 1.0,
+        source=gating.describe(neutral.times, neutral.positions),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class Transform:
+    """An emotional transform: speed templates and per-category amplitudes of a take pair, and
+    the components beyond the paper (None for a transform read from a version-1 file: it can
+    only be applied with the paper method)."""
+
+    name: str
+    speed_neutral: SpeedTemplate
+    speed_emotional: SpeedTemplate
+    amplitude_neutral: dict[str, float]  # d_N per category (rad)
+    amplitude_emotional: dict[str, float]  # d_E per category (rad)
+    settings: LearnSettings = LearnSettings()
+    provenance: Provenance = Provenance()
+    description: str = ""
+    components: Components | None = None
+
+    @property
+    def amplitude_ratio(self) -> dict[str, float]:
+        """d_E/d_N per category (1 where the neutral category is still)."""
+        return amplitude.ratios(self.amplitude_neutral, self.amplitude_emotional)
+
+    @property
+    def duration_ratio(self) -> float:
+        """T_E/T_N of the speed templates: how much longer a basic period becomes."""
+        return speed.duration_factor([speed.SpeedTerm(self.speed_neutral,
+                                                      self.speed_emotional, 1.0)])
+
+
+@dataclass(frozen=True)
+class Blend:
+    """Weighted emotions applied together; a single emotion is a blend of one term."""
+
+    terms: tuple[tuple[Transform, float], ...] = field(default_factory=tuple)
+
+    @property
+    def name(self) -> str:
+        """The blend in the `angry@0.6+tired@0.4` syntax (`neutral` when empty)."""
+        parts = [f"{t.name}@{w:g}" for t, w in self.terms if w != 0]
+        return "+".join(parts) or "neutral"
+
+    def scaled(self, intensity: float) -> Blend:
+        """Every weight multiplied by `intensity`."""
+        return Blend(tuple((t, w * intensity) for t, w in self.terms))
+
+    @property
+    def is_identity(self) -> bool:
+        """Whether applying it changes nothing (no term, or all weights 0)."""
+        return all(w == 0 for _, w in self.terms)
+
+
+def _check_intensity(value: float, what: str) -> float:
+    if not np.isfinite(value) or value < 0 or value > MAX_INTENSITY:
+        raise InputError(f"intensity {value:g} outside [0, {MAX_INTENSITY:g}]", field=what)
+    return float(value)
+
+
+_TERM = re.compile(r"^\s*([^@+]+?)\s*(?:@\s*([-+0-9.eE]+))?\s*$")
+
+
+def parse_blend(spec: str, resolve: Callable[[str], Transform | None]) -> Blend:
+    """Parse `angry`, `angry@0.6+tired@0.4` or `neutral`; `resolve` maps a name or path to a
+    Transform (None for the identity emotion `neutral`)."""
+    terms: list[tuple[Transform, float]] = []
+    for part in spec.split("+"):
+        m = _TERM.match(part)
+        if not m:
+            raise InputError(f"cannot read {part!r}; write NAME or NAME@WEIGHT joined by +",
+                             field="emotion")
+        name, weight_text = m.group(1), m.group(2)
+        try:
+            weight = float(weight_text) if weight_text else 1.0
+        except ValueError:
+            raise InputError(f"weight {weight_text!r} is not a number", field="emotion") from None
+        weight = _check_intensity(weight, f"emotion {name}")
+        transform = resolve(name)
+        if transform is not None:
+            terms.append((transform, weight))
+    return Blend(tuple(terms))
+
+
+def as_blend(emotion: Transform | Blend | None) -> Blend:
+    """A Transform, a Blend or None (neutral) as a Blend."""
+    if emotion is None:
+        return Blend()
+    if isinstance(emotion, Transform):
+        return Blend(((emotion, 1.0),))
+    return emotion
+
+
+def learn(
+    neutral: Trajectory,
+    emotional: Trajectory,
+    *,
+    name: str,
+    settings: LearnSettings = LearnSettings(),
+    provenance: Provenance = Provenance(),
+    description: str = "",
+    arm: Arm | None = None,
+) -> Transform:
+    """Learn the emotional transform that turns `neutral` into `emotional` (same action).
+
+    The takes' basic periods need not correspond one to one: the speed templates come from each
+    take's longest period, the amplitudes from all its periods (or the longest, per settings).
+    """
+    arm = arm or load_arm()
+    seg = settings.segmentation
+    templates, amps = [], []
+    spans, speeds, periods = [], [], []
+    for take in (neutral, emotional):
+        path = wrist_path(take, arm, seg.smoothing)
+        speeds.append(wrist_speed(take, arm, seg.smoothing, path))
+        bounds = segment(take, arm, seg, path=path)
+        periods.append(len(bounds) - 1)
+        if spans and settings.template_period == "matched":
+            a, b = matched_period(neutral, take, bounds, *spans[0])
+        else:
+            a, b = longest(bounds, take.times)
+        spans.append((a, b))
+        templates.append(speed.template(take.times[a : b + 1], path[a : b + 1], take.rate))
+        d = amplitude.deviations(take.times, take.positions, bounds)
+        if settings.amplitude_source == "longest":
+            row = d[min(int(np.searchsorted(bounds, a, side="right")) - 1, len(d) - 1)]
+        else:
+            row = d.mean(axis=0)
+        amps.append({c: float(v) for c, v in zip(CATEGORIES, row, strict=True)})
+    return Transform(
+        name=name,
+        speed_neutral=templates[0],
+        speed_emotional=templates[1],
+        amplitude_neutral=amps[0],
+        amplitude_emotional=amps[1],
+        settings=settings,
+        provenance=provenance,
+        description=description,
+        components=learn_components(neutral, emotional, tuple(speeds), settings.tempo_source,
+                                    tuple(periods)),
+    )
+
+
+def matched_period(neutral: Trajectory, emotional: Trajectory, bounds: np.ndarray,
+                   a: int, b: int) -> tuple[int, int]:
+    """The emotional take's frames spanning the same phase as neutral frames a..b: the
+    DTW-corresponding instants, snapped to the emotional take's nearest period boundaries."""
+    alignment, t_n, t_e = align(neutral, emotional)
+    start = map_time(alignment, t_n, t_e, float(neutral.times[a]))
+    end = map_time(alignment, t_n, t_e, float(neutral.times[b]))
+    edges = emotional.times[bounds]
+    i, j = int(np.argmin(np.abs(edges - start))), int(np.argmin(np.abs(edges - end)))
+    if j > i:
+        return int(bounds[i]), int(bounds[j])
+    ia, ib = np.searchsorted(emotional.times, [start, end])
+    ib = min(max(ib, ia + 2), len(emotional) - 1)
+    return int(min(ia, ib - 2)), int(ib)
+
+
+def _components(method: str, components: Iterable[str] | None) -> tuple[str, ...]:
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; use {' or '.join(METHODS)}",
+                         field="method")
+    if components is None:
+        return DEFAULT_COMPONENTS if method == "styler" else ()
+    chosen = tuple(components)
+    unknown = set(chosen) - set(COMPONENTS)
+    if unknown:
+        raise InputError(f"unknown component {sorted(unknown)[0]!r}; use "
+                         f"{', '.join(COMPONENTS)}", field="components")
+    if method == "paper" and chosen:
+        raise InputError("the paper method has no components", field="components")
+    return tuple(c for c in COMPONENTS if c in chosen)
+
+
+def style(
+    motion: Trajectory,
+    emotion: Transform | Blend | None,
+    intensity: float = 1.0,
+    *,
+    parts: Iterable[str] = PARTS,
+    speed_mode: SpeedMode = "ratio",
+    rate: float | None = None,
+    segmentation: Segmentation | None = None,
+    arm: Arm | None = None,
+    method: Method = "styler",
+    components: Iterable[str] | None = None,
+) -> Trajectory:
+    """Apply an emotion (or blend) at `intensity` to a neutral motion; returns a new Trajectory.
+
+    The motion is cut into basic periods (its own boundaries if it has them, else with the
+    segmentation it was learned with); amplitude scales each period's chord deviation, then
+    speed re-times each period along the wrist path. `rate` sets the output frame rate (default:
+    the input's). The styled trajectory carries its new period boundaries.
+
+    `method` "paper" applies only those two parts; "styler" adds `components` (default
+    `DEFAULT_COMPONENTS`; an empty list gives the paper method). A blend with a term learned
+    without components (a version-1 file) falls back to the paper method, as its metadata says.
+    """
+    parts = tuple(parts)
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        raise InputError(f"unknown part {sorted(unknown)[0]!r}; use {', '.join(PARTS)}",
+                         field="parts")
+    if speed_mode not in ("ratio", "replace"):
+        raise InputError(f"unknown speed mode {speed_mode!r}; use ratio or replace",
+                         field="speed_mode")
+    chosen = _components(method, components)
+    blend = as_blend(emotion).scaled(_check_intensity(intensity, "intensity"))
+    for t, w in blend.terms:
+        _check_intensity(w, f"emotion {t.name}")
+    if any(t.components is None for t, _ in blend.terms):
+        chosen = ()
+    label = {"emotion": blend.name, "intensity": float(intensity), "parts": list(parts),
+             "speed_mode": speed_mode, "method": "styler" if chosen else "paper",
+             "components": list(chosen)}
+    meta = {**motion.metadata, "styled": label}
+    if blend.is_identity:
+        out = motion.replace(metadata=meta)
+        return out.resample(rate) if rate else out
+    arm = arm or load_arm()
+    seg = segmentation or (blend.terms[0][0].settings.segmentation)
+    path = wrist_path(motion, arm, seg.smoothing)
+    speed_profile = wrist_speed(motion, arm, seg.smoothing, path)
+    bounds = segment(motion, arm, seg, path=path)
+    gates = _gates(motion, blend, "gating" in chosen)
+    tau_c = characteristic_time(speed_profile, motion.times)
+    positions = motion.positions
+    if "amplitude" in parts:
+        ratio = amplitude.blend_ratios([(_gated(t.amplitude_ratio, g), w)
+                                        for (t, w), g in zip(blend.terms, gates, strict=True)])
+        positions = amplitude.scale(motion.times, positions, bounds, ratio)
+    positions = _spatial(motion.times, positions, bounds, blend, gates, chosen)
+    shaped = motion.replace(positions=positions)
+    timed = "tempo" in chosen or "holds" in chosen
+    if "speed" not in parts and not timed:
+        out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
+        out = _finish(out, motion, motion.times, tau_c, blend, gates, chosen, arm)
+        return out.resample(rate) if rate else out
+    terms = ([speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w * g["arm"])
+              for (t, w), g in zip(blend.terms, gates, strict=True)] if "speed" in parts else [])
+    duration, gain = (1.0, _time_gain(motion.times, speed_profile, blend, gates, chosen)) \
+        if timed else (None, None)
+    out_times, source, new_times = speed.correspondence(
+        motion.times, path, bounds, terms, speed_mode, rate or motion.rate,
+        smoothing=WARP_SMOOTHING * tau_c, duration=duration, gain=gain,
+    )
+    t0 = float(motion.times[0])
+    out = Trajectory(
+        times=t0 + out_times,
+        positions=shaped.at(source),
+        boundaries=_inner(t0 + new_times, bounds),
+        metadata=meta,
+    )
+    return _finish(out, motion, source, tau_c, blend, gates, chosen, arm)
+
+
+def _gates(motion: Trajectory, blend: Blend, on: bool) -> list[dict[str, float]]:
+    """Per term, the gate per category and for the whole arm (all 1 without gating)."""
+    ones = dict.fromkeys((*CATEGORIES, "arm"), 1.0)
+    if not on:
+        return [ones for _ in blend.terms]
+    here = gating.describe(motion.times, motion.positions)
+    return [gating.gates(t.components.source, here) for t, _ in blend.terms]
+
+
+def _gated(ratio: dict[str, float], gate: dict[str, float]) -> dict[str, float]:
+    """A ratio per category raised to its gate (r**1 is r exactly: no gate, no change)."""
+    return {c: float(r ** gate[c]) for c, r in ratio.items()}
+
+
+def _product(values: Iterable[float], weights: Iterable[float]) -> float:
+    """Π values^weights: how ratios of several terms (or intensities) combine."""
+    return float(np.exp(sum(w * np.log(v) for v, w in zip(values, weights, strict=True))))
+
+
+def _spatial(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray, blend: Blend,
+             gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
+    """Reach, posture and phase, in that order, on the input's time base."""
+    weights = [w * per_joint(g) for (_, w), g in zip(blend.terms, gates, strict=True)]
+    comps = [t.components for t, _ in blend.terms]
+    if "reach" in chosen:
+        log_gain = sum(wj * np.log(per_joint(c.reach)) for c, wj in zip(comps, weights,
+                                                                         strict=True))
+        positions = reach.scale(times, positions, np.exp(log_gain))
+    if "posture" in chosen:
+        shift = sum(wj * c.posture for c, wj in zip(comps, weights, strict=True))
+        positions = posture.apply(times, positions, shift, bounds)
+    if "phase" in chosen:
+        lag = sum(wj * per_joint(c.phase) for c, wj in zip(comps, weights, strict=True))
+        interp = Trajectory(times, positions).spline()
+        positions = phase.shift(times, positions, lag, interp)
+    return np.clip(positions, -np.pi, np.pi)  # as amplitude.scale: angles stay angles
+
+
+def _time_gain(times: np.ndarray, speed_profile: np.ndarray, blend: Blend,
+               gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
+    """Time stretch per frame interval from the tempo and hold-aware timing."""
+    weights = [w * g["arm"] for (_, w), g in zip(blend.terms, gates, strict=True)]
+    comps = [t.components for t, _ in blend.terms]
+    dt = np.diff(times)
+    if "holds" in chosen:
+        move = _product((c.move_ratio for c in comps), weights)
+        hold = _product((c.hold_ratio for c in comps), weights)
+        gain = holds.interval_gain(holds.held(speed_profile, times), move, hold)
+    else:
+        gain = np.ones_like(dt)
+    if "tempo" in chosen:
+        ratio = _product((c.tempo for c in comps), weights)
+        gain = gain * (ratio * dt.sum() / (gain * dt).sum())
+    return gain
+
+
+def _finish(out: Trajectory, motion: Trajectory, source: np.ndarray, tau_c: float,
+            blend: Blend, gates: list[dict[str, float]], chosen: tuple[str, ...],
+            arm: Arm) -> Trajectory:
+    """Speed texture, the gesture's anchors and saturation on the re-timed motion (`source`:
+    the input time each output frame reads from; `tau_c`: the input's characteristic time)."""
+    positions = out.positions
+    if "texture" in chosen:
+        ratio = _product((t.components.speed_ratio for t, _ in blend.terms),
+                         (w * g["arm"] for (_, w), g in zip(blend.terms, gates, strict=True)))
+        target = ratio * texture.mean_speed(motion.times, motion.positions)
+        sigma = tau_c * out.duration / motion.duration  # the input's τc, re-timed
+        positions, _ = texture.sharpen(out.times, positions, target, sigma)
+    anchored = anchors.spans(motion.metadata) if chosen else []
+    if anchored:
+        positions = anchors.pin(positions, motion.at(source), source, anchored)
+    if "saturation" in chosen:
+        positions = saturation.limit(positions, arm.lower, arm.upper)
+    return out if positions is out.positions else out.replace(positions=positions)
+
+
+def _inner(times: np.ndarray, bounds: np.ndarray) -> tuple[float, ...] | None:
+    inner = tuple(float(times[b]) for b in bounds[1:-1])
+    return inner or None
+
+
+def with_provenance(transform: Transform, **changes: str) -> Transform:
+    """A copy of the transform with provenance fields changed."""
+    return replace(transform, provenance=replace(transform.provenance, **changes))

@@ -1,0 +1,211 @@
+"""Transform files: an emotion as JSON (`"format": "styler.transform"`, version 2; version 1,
+without the components beyond the paper, is still read). See `transform_to_dict`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from styler.errors import InputError
+from styler.motion.files import read_document, required, write_atomic
+from styler.robot.arm import CATEGORIES, JOINTS
+from styler.style.components.gating import Descriptor
+from styler.style.periods import Segmentation
+from styler.style.speed import SpeedTemplate
+from styler.style.transform import Components, LearnSettings, Provenance, Source, Transform
+
+TRANSFORM_FORMAT = "styler.transform"
+TRANSFORM_VERSION = 2
+"""Version of the transform schema written; TRANSFORM_READS lists those read."""
+
+TRANSFORM_READS = (1, 2)
+
+def _template_dict(t: SpeedTemplate) -> dict[str, Any]:
+    return {"rate": t.rate, "path_length": round(t.path_length, 9),
+            "duration": round(t.duration, 9), "rho": [round(float(v), 6) for v in t.rho]}
+
+
+def _rounded(values: dict[str, float] | np.ndarray, names: tuple[str, ...] = JOINTS
+             ) -> dict[str, float]:
+    items = values.items() if isinstance(values, dict) else zip(names, values, strict=True)
+    return {k: round(float(v), 9) for k, v in items}
+
+
+def _components_dict(c: Components, source: str) -> dict[str, Any]:
+    return {
+        "tempo": {"ratio": round(c.tempo, 9), "source": source},
+        "holds": {"move_ratio": round(c.move_ratio, 9), "hold_ratio": round(c.hold_ratio, 9)},
+        "posture": _rounded(c.posture),
+        "reach": _rounded(c.reach),
+        "phase": _rounded(c.phase),
+        "texture": {"speed_ratio": round(c.speed_ratio, 9)},
+        "gating": {"mean": _rounded(c.source.mean), "spread": _rounded(c.source.spread)},
+    }
+
+
+def transform_to_dict(t: Transform) -> dict[str, Any]:
+    """The JSON document of a transform: templates, amplitudes, the components beyond the
+    paper (when learned), settings and provenance."""
+    seg = t.settings.segmentation
+    extra = ({"components": _components_dict(t.components, t.settings.tempo_source)}
+             if t.components is not None else {})
+    return {
+        "format": TRANSFORM_FORMAT,
+        "version": TRANSFORM_VERSION if t.components is not None else 1,
+        "name": t.name,
+        "description": t.description,
+        "speed": {
+            "template_period": t.settings.template_period,
+            "neutral": _template_dict(t.speed_neutral),
+            "emotional": _template_dict(t.speed_emotional),
+            "duration_ratio": round(t.duration_ratio, 9),
+        },
+        "amplitude": {
+            "source": t.settings.amplitude_source,
+            "neutral": {c: round(v, 9) for c, v in t.amplitude_neutral.items()},
+            "emotional": {c: round(v, 9) for c, v in t.amplitude_emotional.items()},
+            "ratio": {c: round(v, 9) for c, v in t.amplitude_ratio.items()},
+        },
+        **extra,
+        "settings": {"segmentation": {"mode": seg.mode, "smoothing": seg.smoothing,
+                                      "min_period": seg.min_period,
+                                      "depth": seg.depth, "floor": seg.floor,
+                                      "joint": seg.joint}},
+        "provenance": {
+            "sources": [{"role": s.role, "file": s.file, "sha256": s.sha256}
+                        for s in t.provenance.sources],
+            "styler_version": t.provenance.styler_version,
+            "attribution": t.provenance.attribution,
+            "license": t.provenance.license,
+            "command": t.provenance.command,
+        },
+    }
+
+
+def _template(doc: Any, source: str, field: str) -> SpeedTemplate:
+    try:
+        rho = np.asarray(doc["rho"], dtype=float)
+        rate, length = float(doc["rate"]), float(doc["path_length"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError("needs rho (numbers), rate and path_length", source=source,
+                         field=field) from None
+    if rho.ndim != 1 or len(rho) < 2 or not np.all(np.isfinite(rho)) or np.any(rho <= 0):
+        raise InputError("rho must be a list of positive numbers", source=source, field=field)
+    if not (rate > 0 and length >= 0):
+        raise InputError("rate must be > 0 and path_length >= 0", source=source, field=field)
+    if len(rho) != 100:
+        from styler.style.speed import BINS
+
+        centres = (np.arange(BINS) + 0.5) / BINS
+        rho = np.interp(centres, (np.arange(len(rho)) + 0.5) / len(rho), rho)
+    return SpeedTemplate(rho, rate, length)
+
+
+def _amplitudes(doc: Any, source: str, field: str) -> dict[str, float]:
+    if not isinstance(doc, dict):
+        raise InputError("must map categories to numbers", source=source, field=field)
+    out = {}
+    for c in CATEGORIES:
+        v = doc.get(c)
+        if not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
+            raise InputError(f"{c} must be a number >= 0", source=source, field=field)
+        out[c] = float(v)
+    return out
+
+
+def _numbers(doc: Any, names: tuple[str, ...], source: str, field: str,
+             positive: bool = False) -> np.ndarray:
+    """Finite numbers for each name of a mapping (positive ones if asked)."""
+    if not isinstance(doc, dict):
+        raise InputError(f"must map {', '.join(names[:2])}, ... to numbers", source=source,
+                         field=field)
+    out = []
+    for k in names:
+        v = doc.get(k)
+        if not isinstance(v, int | float) or not np.isfinite(v) or (positive and v <= 0):
+            raise InputError(f"{k} must be a {'positive ' if positive else ''}number",
+                             source=source, field=field)
+        out.append(float(v))
+    return np.array(out)
+
+
+def _components(doc: Any, source: str) -> Components:
+    if not isinstance(doc, dict):
+        raise InputError("must be an object", source=source, field="components")
+
+    def part(key: str) -> Any:
+        return required(doc, key, source)
+
+    def one(key: str, item: str) -> float:
+        return float(_numbers(part(key), (item,), source, f"components.{key}", True)[0])
+
+    cats = tuple(CATEGORIES)
+    gate = part("gating")
+    return Components(
+        tempo=one("tempo", "ratio"),
+        move_ratio=one("holds", "move_ratio"),
+        hold_ratio=one("holds", "hold_ratio"),
+        posture=_numbers(part("posture"), JOINTS, source, "components.posture"),
+        reach=dict(zip(cats, _numbers(part("reach"), cats, source, "components.reach", True),
+                       strict=True)),
+        phase=dict(zip(cats, _numbers(part("phase"), cats, source, "components.phase"),
+                       strict=True)),
+        speed_ratio=one("texture", "speed_ratio"),
+        source=Descriptor(
+            _numbers(gate.get("mean") if isinstance(gate, dict) else None, JOINTS, source,
+                     "components.gating.mean"),
+            _numbers(gate.get("spread") if isinstance(gate, dict) else None, JOINTS, source,
+                     "components.gating.spread")),
+    )
+
+
+def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
+    """A transform from its JSON document, validated."""
+    sp, amp = required(doc, "speed", source), required(doc, "amplitude", source)
+    settings_doc = doc.get("settings", {}).get("segmentation", {})
+    comp_doc = doc.get("components")
+    try:
+        seg = Segmentation(**settings_doc)
+        tempo_source = comp_doc.get("tempo", {}).get("source", "both") \
+            if isinstance(comp_doc, dict) and isinstance(comp_doc.get("tempo"), dict) else "both"
+        settings = LearnSettings(seg, amp.get("source", "mean"),
+                                 sp.get("template_period", "longest"), tempo_source)
+    except TypeError as e:
+        raise InputError(str(e), source=source, field="settings") from None
+    except InputError as e:
+        raise e.at(source) from None
+    prov = doc.get("provenance", {})
+    sources = tuple(Source(s.get("role", ""), s.get("file", ""), s.get("sha256", ""))
+                    for s in prov.get("sources", []))
+    return Transform(
+        name=str(required(doc, "name", source)),
+        description=str(doc.get("description", "")),
+        speed_neutral=_template(required(sp, "neutral", source), source, "speed.neutral"),
+        speed_emotional=_template(required(sp, "emotional", source), source, "speed.emotional"),
+        amplitude_neutral=_amplitudes(required(amp, "neutral", source), source,
+                                      "amplitude.neutral"),
+        amplitude_emotional=_amplitudes(required(amp, "emotional", source), source,
+                                        "amplitude.emotional"),
+        settings=settings,
+        provenance=Provenance(sources, prov.get("styler_version", ""),
+                              prov.get("attribution", ""), prov.get("license", ""),
+                              prov.get("command", "")),
+        components=_components(comp_doc, source) if comp_doc is not None else None,
+    )
+
+
+def read_transform(path: str | Path) -> Transform:
+    """Read a transform JSON file."""
+    path = Path(path)
+    return transform_from_dict(read_document(path, TRANSFORM_FORMAT, TRANSFORM_READS), str(path))
+
+
+def write_transform(t: Transform, path: str | Path) -> Path:
+    """Write a transform JSON file (atomically)."""
+    path = Path(path)
+    if path.suffix.lower() != ".json":
+        raise InputError("a transform is written as .json", source=str(path))
+    return write_atomic(path, json.dumps(transform_to_dict(t), indent=1) + "\n")
