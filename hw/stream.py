@@ -31,7 +31,6 @@ from hw import units
 from hw.bus import Bus, BusError, decode_hardware_error
 from hw.config import ArmConfig, load_config
 from styler.errors import InputError
-from styler.library.prepare import Prepared
 from styler.motion.trajectory import Trajectory
 from styler.physics.check import CheckLimits, Report, check
 from styler.robot.arm import JOINTS, load_arm
@@ -524,40 +523,35 @@ def _restore_signals(previous) -> None:
             signal.signal(s, handler)
 
 
-def checked_trajectory(motion: Prepared | Trajectory, rate: float) -> Trajectory:
-    """The trajectory to stream, or Refused: a Prepared must have a playable (checked, feasible)
-    trajectory, checked at this control rate; a plain Trajectory is checked here."""
-    if isinstance(motion, Prepared):
-        playable = motion.playable
-        if playable is None:
-            raise Refused(f"{motion.emotion} at intensity {motion.intensity:g} failed the "
-                          "physics check; nothing was sent (try --fix or a lower intensity)",
-                          motion.report)
-        report = motion.report
-        if report.control_rate is None or abs(report.control_rate - rate) < 1e-9:
-            return playable
-        motion = playable  # checked at another goal rate: check again at this one
-    if not isinstance(motion, Trajectory):
-        raise TypeError(f"expected a Prepared or a Trajectory, got {type(motion).__name__}")
-    report = check(motion, limits=CheckLimits(control_rate=rate))
+def checked_trajectory(trajectory: Trajectory, rate: float, report: Report | None = None
+                       ) -> Trajectory:
+    """The trajectory to stream, or Refused. With `report` (the trajectory's own feasible check,
+    e.g. `Prepared.report`) no second check runs unless it was made at another goal rate;
+    without one the trajectory is checked here, at this control rate."""
+    if not isinstance(trajectory, Trajectory):
+        raise TypeError(f"expected a Trajectory, got {type(trajectory).__name__}")
+    if report is not None and report.feasible and (
+            report.control_rate is None or abs(report.control_rate - rate) < 1e-9):
+        return trajectory
+    report = check(trajectory, limits=CheckLimits(control_rate=rate))
     if not report.feasible:
         v = report.violations[0]
         raise Refused(f"the motion failed the physics check ({len(report.violations)} "
                       f"violation(s), first: {v.kind} on {v.joint} at {v.time:.2f} s); nothing "
                       "was sent", report)
-    return motion
+    return trajectory
 
 
-def play_hw(motion: Prepared | Trajectory, port: str | None = None, *, baud: int | None = None,
-            rate: float = 100.0, config_path: str | Path | None = None,
+def play_hw(trajectory: Trajectory, port: str | None = None, *, report: Report | None = None,
+            baud: int | None = None, rate: float = 100.0, config_path: str | Path | None = None,
             log: str | Path | None = None, end: str | None = None,
             torque_off_at_end: bool = False,
             progress: Callable[[Progress], None] | None = None) -> StreamResult:
-    """Check (or take the check of) a motion, open and set up the bus, stream it. Raises
-    Refused before touching the bus when the motion is not feasible, BusError when the servos
-    are not as configured, InputError for a bad configuration or port."""
+    """Check (or take the feasible `report` of) a trajectory, open and set up the bus, stream it.
+    Raises Refused before touching the bus when the motion is not feasible, BusError when the
+    servos are not as configured, InputError for a bad configuration or port."""
     config = load_config(config_path)
-    trajectory = checked_trajectory(motion, rate)
+    trajectory = checked_trajectory(trajectory, rate, report)
     with Bus(config, port, baud) as bus:
         return stream(trajectory, bus, config, rate=rate, log=log, progress=progress, end=end,
                       torque_off_at_end=torque_off_at_end)

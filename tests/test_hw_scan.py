@@ -8,10 +8,10 @@ pytest.importorskip("dynamixel_sdk")
 
 from test_hw_bus import TORQUE, config_with, fake_servos
 
-from hw import cli
 from hw.config import default_config
 from hw.fake.control_table import FIRMWARE_VERSION
 from hw.scan import ScanEntry, format_scan, scan
+from styler import cli
 from styler.robot.servos import SERVOS
 
 

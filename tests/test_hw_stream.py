@@ -22,15 +22,16 @@ from test_hw_bus import (
     ticks,
 )
 
-from hw import cli
 from hw.bus import Bus
 from hw.config import default_config
 from hw.stream import Refused, play_hw, stream
-from styler.library.prepare import prepare
+from styler.cli import main
+from styler.library.prepare import Infeasible, prepare
 from styler.motion.files import write_trajectory
 from styler.motion.trajectory import Trajectory
 from styler.physics.check import check
 from styler.robot.arm import JOINTS, load_arm
+from styler.runtime import play
 
 RATE = 100.0
 IDS = list(range(1, 10))
@@ -182,8 +183,10 @@ def test_motions_that_are_not_checked_feasible_are_refused_before_the_bus():
         play_hw(fling, "/dev/no-such-port")
     prepared = prepare(fling, None)
     assert prepared.playable is None
-    with pytest.raises(Refused, match="failed the physics check"):
-        play_hw(prepared, "/dev/no-such-port")
+    with pytest.raises(Refused, match="failed the physics check"):  # an infeasible report
+        play_hw(fling, "/dev/no-such-port", report=prepared.report)  # is no pass: checked again
+    with pytest.raises(Infeasible):
+        play(prepared, "hw", port="/dev/no-such-port")
 
 
 def test_soft_start_from_outside_the_joint_ranges_is_refused_and_nothing_moves(fake, tmp_path,
@@ -207,9 +210,9 @@ def test_play_command_refuses_an_infeasible_motion_and_names_a_bad_port(tmp_path
     write_trajectory(fling, tmp_path / "fling.json")
     write_trajectory(motion, tmp_path / "fine.json")
     port = str(tmp_path / "no-such-port")
-    assert cli.main(["play", "neutral", str(tmp_path / "fling.json"), "--port", port]) == 1
+    assert main(["play", "neutral", str(tmp_path / "fling.json"), "--hw", "--port", port]) == 1
     out = capsys.readouterr().out
     assert "refused:" in out and "nothing was sent" in out
-    assert cli.main(["play", "neutral", str(tmp_path / "fine.json"), "--port", port]) == 2
+    assert main(["play", "neutral", str(tmp_path / "fine.json"), "--hw", "--port", port]) == 2
     err = capsys.readouterr().err
     assert "no-such-port" in err and "cannot open the serial port" in err

@@ -7,6 +7,7 @@ from styler.errors import InputError
 from styler.library import Library, feasibility
 from styler.library.prepare import Infeasible
 from styler.resources import data_dir, emotions_dir
+from styler.runtime import play
 from styler.style.transform_file import read_transform
 
 
@@ -34,12 +35,12 @@ def test_style_check_play_by_name():
     assert np.all(np.isfinite(blended.positions))
     prepared = lib.check("knock", "sad")
     assert prepared.feasible and prepared.playable is prepared.styled
-    sim = lib.play("knock", "sad", backend="sim")
+    sim = play(prepared, backend="sim")
     assert sim.qpos.shape[1] == 9
     with pytest.raises(Infeasible):
-        lib.play("knock", "angry", 2.0, backend="sim")
+        play(lib.check("knock", "angry", 2.0), backend="sim")
     with pytest.raises(InputError, match="backend"):
-        lib.play("knock", "sad", backend="cloud")
+        play(prepared, backend="cloud")
 
 
 def test_user_folders_come_first(tmp_path):

@@ -108,27 +108,6 @@ class Library:
         return prepare(self.gesture(gesture), self.blend(emotion), intensity, fix=fix,
                        **options)
 
-    def play(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0, *,
-             backend: str = "sim", fix: bool = False, port: str | None = None, **options):
-        """Style, check and play: in MuJoCo (`backend="sim"`, returns the simulation) or on
-        the servos (`backend="hw"`, needs `port`). Raises `Infeasible` when the check fails."""
-        from styler.library.prepare import Infeasible
-
-        prepared = self.check(gesture, emotion, intensity, fix=fix)
-        if prepared.playable is None:
-            raise Infeasible(prepared)
-        if backend == "sim":
-            from styler.physics.sim import simulate
-
-            return simulate(prepared.playable, **options)
-        if backend == "hw":
-            if not port:
-                raise InputError("playing on hardware needs a port", field="port")
-            from hw.stream import play_hw
-
-            return play_hw(prepared, port, **options)
-        raise InputError(f"unknown backend {backend!r}; use sim or hw", field="backend")
-
     def _find(self, name, dirs, suffixes, kind, names) -> Path:
         if _is_path(name):
             path = Path(name)

@@ -228,23 +228,9 @@ def summary(cases: Sequence[Case]) -> str:
     return "\n".join(lines)
 
 
-def figure(cases: Sequence[Case], path: str | Path) -> Path:
-    """Bar chart of the overall ratios per variant (PNG), written atomically."""
-    from styler.show.plot import pyplot, save_figure
-
-    groups = by_variant(cases)
-    fig, ax = pyplot().subplots(figsize=(10, 4))
-    width = 0.8 / len(groups)
-    x = np.arange(len(METRICS))
-    for k, (name, group) in enumerate(groups.items()):
-        r = ratios(group)
-        ax.bar(x + k * width, [r[m] for m in METRICS], width, label=name)
-    ax.axhline(1.0, color="k", lw=0.8)
-    ax.set_xticks(x + 0.4 - width / 2, METRICS)
-    ax.set_ylabel("error ratio vs unchanged (below 1: closer)")
-    ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    return save_figure(fig, path)
+def overall(cases: Sequence[Case]) -> dict[str, dict[str, float]]:
+    """The overall ratios per metric of every variant, in the order they were run."""
+    return {name: ratios(group) for name, group in by_variant(cases).items()}
 
 
 def report(cases: Sequence[Case], figure_name: str | None = None) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import itertools
 import os
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -101,3 +101,20 @@ def save_figure(fig, path: str | Path) -> Path:
         pyplot().close(fig)
         Path(tmp).unlink(missing_ok=True)
     return path
+
+
+def ratio_bars(ratios: Mapping[str, Mapping[str, float]], path: str | Path) -> Path:
+    """Bar chart of error ratios (below 1: closer to the capture), one group of bars per
+    metric and one bar per variant (`ratios[variant][metric]`), as PNG, written atomically."""
+    metrics = list(next(iter(ratios.values()), {}))
+    fig, ax = pyplot().subplots(figsize=(10, 4))
+    width = 0.8 / max(len(ratios), 1)
+    x = np.arange(len(metrics))
+    for k, (name, r) in enumerate(ratios.items()):
+        ax.bar(x + k * width, [r[m] for m in metrics], width, label=name)
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks(x + 0.4 - width / 2, metrics)
+    ax.set_ylabel("error ratio vs unchanged (below 1: closer)")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -238,7 +238,7 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 def cmd_play(args: argparse.Namespace) -> int:
     if args.hw:  # style and check here, stream in hw/ (it refuses what failed the check)
-        from hw.cli import run_play
+        from styler.cli.hardware import run_play
 
         return run_play(_prepare(args), port=args.port, baud=args.baud,
                         rate=args.control_rate, config=args.config, log=args.log,
@@ -306,7 +306,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         from styler.motion.files import write_atomic
 
         out = Path(args.output)
-        figure = evaluate.figure(cases, out.with_suffix(".png"))
+        from styler.show.plot import ratio_bars
+
+        figure = ratio_bars(evaluate.overall(cases), out.with_suffix(".png"))
         written = [figure, write_atomic(out, evaluate.report(cases, figure.name))]
     print(evaluate.summary(cases))
     for path in written:
@@ -346,7 +348,7 @@ def cmd_fake_bus(args: argparse.Namespace) -> int:
 
 
 def cmd_servos_scan(args: argparse.Namespace) -> int:
-    from hw.cli import run_scan
+    from styler.cli.hardware import run_scan
 
     return run_scan(args.port, args.baud, args.config, args.ids)
 

@@ -1,5 +1,5 @@
-"""The hardware commands: `play ... --hw` and `servos scan`, as functions the `styler` CLI calls
-on its --hw path (`run_play`, `run_scan`) and as `python -m hw.cli play|servos scan ...`.
+"""The hardware commands' terminal side: `styler play ... --hw` (`run_play`) and
+`styler servos scan` (`run_scan`): headers, the live progress line, warnings, the final state.
 
 Exit status: 0 done, 1 refused / a fault / servos not as configured, 2 bad input, 130 after
 Ctrl-C (the servos were put in the safe state first), 143 after SIGTERM.
@@ -7,33 +7,26 @@ Ctrl-C (the servos were put in the safe state first), 143 after SIGTERM.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
-from collections.abc import Sequence
 from typing import TextIO
 
 import numpy as np
 
 from hw.bus import BusError
 from hw.config import MAX_ID, load_config
-from hw.stream import Progress, Refused, StreamResult, play_hw
+from hw.stream import Progress, Refused, StreamResult
 from styler.errors import InputError
+from styler.library.prepare import Prepared
+from styler.library.repair import format_repair
+from styler.physics.check import format_report
 from styler.robot.arm import JOINTS
+from styler.runtime import play
 
 PROGRESS_INTERVAL = 0.1
 """Seconds between redraws of the live progress line."""
 
 PHASES = {"soft_start": "soft start", "play": "play", "rest": "to rest"}
-
-
-class _ArgumentError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):  # one line instead of usage + error
-        raise _ArgumentError(message)
 
 
 def parse_ids(text: str) -> list[int]:
@@ -96,18 +89,15 @@ class _ProgressLine:
             self.out.flush()
 
 
-def run_play(prepared, *, port: str | None, baud: int | None = None, rate: float = 100.0,
+def run_play(prepared: Prepared, *, port: str | None, baud: int | None = None, rate: float = 100.0,
              config: str | None = None, log: str | None = None, end: str | None = None,
              torque_off_at_end: bool = False, out: TextIO | None = None,
              err: TextIO | None = None) -> int:
-    """Stream a `styler.library.prepare.Prepared` to the servos, printing a header, the live
+    """Stream a prepared motion to the servos, printing a header, the live
     progress (on a terminal), warnings and the final state; returns the exit status.
     InputError (bad configuration or port) propagates for the caller to print (exit 2)."""
     out = out or sys.stdout
     err = err or sys.stderr
-    from styler.library.repair import format_repair
-    from styler.physics.check import format_report
-
     if prepared.repair is not None:  # --fix: say what it changed, or why nothing works
         print(format_repair(prepared.repair), file=out)
     if prepared.playable is None:
@@ -122,7 +112,7 @@ def run_play(prepared, *, port: str | None, baud: int | None = None, rate: float
           f"{rate:g} Hz to {port or load_config(config).bus.port}", file=out, flush=True)
     line = _ProgressLine(out)
     try:
-        result = play_hw(prepared, port, baud=baud, rate=rate, config_path=config, log=log,
+        result = play(prepared, "hw", port=port, baud=baud, rate=rate, config_path=config, log=log,
                          end=end, torque_off_at_end=torque_off_at_end, progress=line)
     except Refused as e:
         line.clear()
@@ -154,64 +144,3 @@ def run_scan(port: str, baud: int | None = None, config: str | None = None,
     if not entries:
         print("(new X-series servos ship at 57600 bps and ID 1: try --baud 57600)", file=out)
     return 0 if entries else 1
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m hw.cli", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    p = sub.add_parser("play", help="style, check and stream a gesture to the servos")
-    p.add_argument("emotion", metavar="EMOTION", help="emotion, transform file or neutral")
-    p.add_argument("gesture", metavar="GESTURE", help="gesture name or trajectory file")
-    p.add_argument("--intensity", type=float, default=1.0)
-    p.add_argument("--port", default=None, help="serial port (default: the configuration's)")
-    p.add_argument("--baud", type=int, default=None, help="bit/s (default: the configuration's)")
-    p.add_argument("--rate", type=float, default=100.0, help="goal rate, Hz (default 100)")
-    p.add_argument("--config", default=None, help="arm configuration TOML (default hw/arm9.toml)")
-    p.add_argument("--fix", action="store_true", help="repair an infeasible motion")
-    p.add_argument("--log", default=None, help="write one JSON line per cycle to this file")
-    p.add_argument("--torque-off-at-end", action="store_true", help="torque off when done")
-    p.add_argument("--end", choices=("hold", "rest"), default=None,
-                   help="after the last frame: hold it or move to rest (default: config)")
-    servos = sub.add_parser("servos", help="servo utilities")
-    servo_sub = servos.add_subparsers(dest="action", metavar="ACTION", parser_class=_Parser)
-    s = servo_sub.add_parser("scan", help="list the servos that answer on a port")
-    s.add_argument("--port", required=True)
-    s.add_argument("--baud", type=int, default=None)
-    s.add_argument("--config", default=None)
-    s.add_argument("--ids", default=None, help="ping only these IDs, e.g. 1-9 (default: all)")
-    return parser
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m hw.cli play ...` / `python -m hw.cli servos scan ...`."""
-    try:
-        args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
-        if args.command == "play":
-            from styler.library import Library
-            from styler.library.prepare import prepare
-            from styler.physics.check import CheckLimits
-
-            library = Library()
-            prepared = prepare(library.gesture(args.gesture), library.blend(args.emotion),
-                               args.intensity, fix=args.fix,
-                               limits=CheckLimits(control_rate=args.rate))
-            return run_play(prepared, port=args.port, baud=args.baud, rate=args.rate,
-                            config=args.config, log=args.log, end=args.end,
-                            torque_off_at_end=args.torque_off_at_end)
-        if args.command == "servos" and args.action == "scan":
-            return run_scan(args.port, args.baud, args.config, args.ids)
-        build_parser().print_help()
-        return 2
-    except _ArgumentError as e:
-        print(f"python -m hw.cli: error: {e}", file=sys.stderr)
-        return 2
-    except InputError as e:
-        print(f"styler: error: {e.message}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("styler: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
