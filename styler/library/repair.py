@@ -49,7 +49,8 @@ class RepairResult:
 
 
 def slowed(trajectory: Trajectory, k: float) -> Trajectory:
-    """The same path k times slower: times (and boundaries) scaled by k about the first instant.
+    """The same path k times slower: times (boundaries, markers) scaled by k about the first
+    instant.
 
     The interpolating spline of the scaled samples is the original spline at t/k, so velocities
     scale by 1/k and accelerations by 1/k² exactly.
@@ -60,6 +61,8 @@ def slowed(trajectory: Trajectory, k: float) -> Trajectory:
     bounds = (None if trajectory.boundaries is None
               else tuple(t0 + k * (b - t0) for b in trajectory.boundaries))
     meta = {**trajectory.metadata, "slowdown": float(k)}
+    if meta.get("markers"):
+        meta["markers"] = [[name, t0 + k * (t - t0)] for name, t in meta["markers"]]
     return trajectory.replace(times=t0 + k * (trajectory.times - t0), boundaries=bounds,
                               metadata=meta)
 

@@ -30,6 +30,9 @@ Fields (version 1):
                     table, the door): styling passes through that key's pose exactly
                     (styler.style.anchors); the compiled trajectory lists the anchored spans
                     [t, t + hold] in `metadata["anchors"]`.
+                    "marker": "contact" names the key's instant (a knock, the cup grasp), for
+                    speech and sound to sync with: `metadata["markers"]` lists [name, t], and
+                    styling and repair carry each marker to its styled time.
   boundaries        optional basic-period boundaries, interior times in seconds, increasing;
                     they become `Trajectory.boundaries`.
 
@@ -74,7 +77,7 @@ REST_TOLERANCE = 1e-6
 _FIELDS = ("format", "version", "name", "description", "rate", "interpolation", "keyframes",
            "boundaries")
 _REQUIRED = ("format", "version", "name", "description", "keyframes")
-_KEY_FIELDS = ("t", "pose", "deg", "hold", "anchor")
+_KEY_FIELDS = ("t", "pose", "deg", "hold", "anchor", "marker")
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ class Keyframe:
     pose: tuple[float, ...]
     hold: float | None = None
     anchor: bool = False  # styling keeps this pose exactly (contact with the world)
+    marker: str | None = None  # a name for this key's instant (speech sync)
 
     @property
     def until(self) -> float:
@@ -173,6 +177,8 @@ def gesture_spec_to_dict(spec: GestureSpec, arm: Arm | None = None) -> dict[str,
             entry["hold"] = key.hold
         if key.anchor:
             entry["anchor"] = True
+        if key.marker is not None:
+            entry["marker"] = key.marker
         keys.append(entry)
         previous = pose
     doc: dict[str, Any] = {
@@ -212,6 +218,7 @@ def compile_keyframes(spec: GestureSpec, arm: Arm | None = None) -> Trajectory:
             "interpolation": spec.interpolation,
             "keyframe_times": [k.t for k in spec.keyframes],
             "anchors": [[k.t, k.until] for k in spec.keyframes if k.anchor],
+            "markers": [[k.marker, k.t] for k in spec.keyframes if k.marker is not None],
         },
     )
 
@@ -335,6 +342,10 @@ def _keyframe(raw: Any, where: str, previous: np.ndarray, arm: Arm) -> Keyframe:
     anchor = raw.get("anchor", False)
     if not isinstance(anchor, bool):
         raise InputError(f"must be true or false, not {_kind(anchor)}", field=f"{where}.anchor")
+    marker = raw.get("marker")
+    if marker is not None and not (isinstance(marker, str) and marker.strip()):
+        raise InputError(f"must be a non-empty name, not {_kind(marker)}",
+                         field=f"{where}.marker")
     if "pose" in raw and "deg" in raw:
         raise InputError("give either 'pose' (radians) or 'deg' (degrees), not both", field=where)
     if "pose" in raw:
@@ -344,7 +355,8 @@ def _keyframe(raw: Any, where: str, previous: np.ndarray, arm: Arm) -> Keyframe:
     else:
         raise InputError("missing required field: give 'pose' (radians or \"rest\") or 'deg'",
                          field=f"{where}.pose")
-    return Keyframe(t=t, pose=tuple(float(v) for v in pose), hold=hold, anchor=anchor)
+    return Keyframe(t=t, pose=tuple(float(v) for v in pose), hold=hold, anchor=anchor,
+                    marker=marker)
 
 
 def _pose(raw: Any, where: str, previous: np.ndarray, arm: Arm, degrees: bool) -> np.ndarray:

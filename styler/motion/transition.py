@@ -1,0 +1,92 @@
+"""Transitions: a quintic bridge from wherever the arm is (pose, velocity, acceleration) to where
+a motion starts, so that entering, cutting in and stopping never jump in position or speed.
+
+A quintic per joint matches position, velocity and acceleration at both ends (C² joins). Its
+duration is the shortest (at least a minimum) for which no joint exceeds its speed limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from styler.motion.trajectory import Trajectory
+
+GROWTH = 1.15
+"""Factor by which `bridge_duration` lengthens a bridge until it is slow enough."""
+
+LONGEST = 30.0
+"""Longest bridge, s: beyond it a speed limit is not met by waiting."""
+
+
+def quintic_coefficients(start: np.ndarray, end: np.ndarray, duration: float) -> np.ndarray:
+    """Coefficients c (6, 9) of q(t) = Σ c_i t^i matching `start` and `end`, each (3, 9) =
+    (position, velocity, acceleration), at t = 0 and t = duration."""
+    q0, v0, a0 = start
+    q1, v1, a1 = end
+    T = duration
+    d = q1 - (q0 + v0 * T + 0.5 * a0 * T**2)
+    dv = v1 - (v0 + a0 * T)
+    da = a1 - a0
+    c3 = (10 * d - 4 * dv * T + 0.5 * da * T**2) / T**3
+    c4 = (-15 * d + 7 * dv * T - da * T**2) / T**4
+    c5 = (6 * d - 3 * dv * T + 0.5 * da * T**2) / T**5
+    return np.stack([q0, v0, 0.5 * a0, c3, c4, c5])
+
+
+def evaluate(coefficients: np.ndarray, t: np.ndarray, order: int = 0) -> np.ndarray:
+    """The quintic's `order`-th derivative at times t: (len(t), 9)."""
+    t = np.asarray(t, float)[:, None]
+    out = np.zeros((len(t), coefficients.shape[1]))
+    for i in range(order, 6):
+        factor = math.factorial(i) / math.factorial(i - order)
+        out += factor * coefficients[i] * t ** (i - order)
+    return out
+
+
+def bridge_duration(start: np.ndarray, end: np.ndarray, speed_limit: np.ndarray,
+                    minimum: float) -> float:
+    """The shortest duration ≥ `minimum` (grown by GROWTH) whose bridge keeps every joint within
+    `speed_limit` (rad/s, per joint); raises ValueError past LONGEST."""
+    duration = max(minimum, 1e-3)
+    while duration <= LONGEST:
+        c = quintic_coefficients(start, end, duration)
+        v = evaluate(c, np.linspace(0.0, duration, 101), order=1)
+        if np.all(np.abs(v) <= speed_limit):
+            return duration
+        duration *= GROWTH
+    raise ValueError(f"no bridge within {LONGEST:g} s keeps to the speed limits")
+
+
+def bridge(start: np.ndarray, end: np.ndarray, duration: float, rate: float,
+           name: str = "transition") -> Trajectory:
+    """The quintic bridge sampled at `rate` from t = 0 to `duration` (both ends included)."""
+    n = max(2, math.ceil(duration * rate - 1e-9) + 1)
+    t = np.linspace(0.0, duration, n)
+    q = evaluate(quintic_coefficients(start, end, duration), t)
+    return Trajectory(t, q, metadata={"name": name})
+
+
+def at_rest(pose: np.ndarray) -> np.ndarray:
+    """The state (3, 9) of a joint pose held still."""
+    pose = np.asarray(pose, float)
+    return np.stack([pose, np.zeros_like(pose), np.zeros_like(pose)])
+
+
+def state_at(samples: np.ndarray, k: int, rate: float) -> np.ndarray:
+    """(position, velocity, acceleration) (3, 9) at sample k of goals sampled at `rate`, from
+    the samples around it (one-sided at the ends; still beyond them)."""
+    n = len(samples)
+    k = min(max(k, 0), n - 1)
+    q = samples[k]
+    if n < 3:
+        return at_rest(q)
+    dt = 1.0 / rate
+    i = min(max(k, 1), n - 2)
+    v = (samples[i + 1] - samples[i - 1]) / (2 * dt)
+    a = (samples[i + 1] - 2 * samples[i] + samples[i - 1]) / dt**2
+    if k == 0 or k == n - 1:  # velocity at the very end: backward/forward difference
+        j = 1 if k == 0 else n - 1
+        v = (samples[j] - samples[j - 1]) / dt
+    return np.stack([q, v, a])

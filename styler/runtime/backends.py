@@ -1,0 +1,189 @@
+"""Where the performer's goals go, one per control tick: MuJoCo in real time (`SimBackend`) or
+the servos through the bus and its safety supervisor (`HwBackend`).
+
+A backend is opened once, told each tick's goal (rad) and answers with what it measured; a fault
+raises `BackendFault` after the backend has put the arm in its safe state; `safe_stop` does that
+at once (estop). Both start from a rested arm: the simulation lets the unpowered arm settle on
+its stops before the first goal, as a real arm rests between sessions.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol
+
+import mujoco
+import numpy as np
+
+from hw.bus import Bus, BusError
+from hw.config import ArmConfig, load_config
+from hw.stream import HEALTH_EVERY, _Fault, _state_message, _Supervisor
+from styler.robot.arm import Arm, load_arm
+
+REST_SETTLE = 3.0
+"""s of simulated time the unpowered simulated arm settles before the performer starts."""
+
+
+class BackendFault(Exception):
+    """A fault that ended the backend's motion; the arm is in `safe_state` (see `message`)."""
+
+    def __init__(self, kind: str, message: str, safe_state: str):
+        self.kind, self.message, self.safe_state = kind, message, safe_state
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """What one tick measured: joint positions (rad, nan where unread), per-servo health."""
+
+    pose: np.ndarray
+    temperature: np.ndarray | None = None  # °C, when read this tick
+    voltage: np.ndarray | None = None  # V
+    hardware_error: np.ndarray | None = None  # Hardware Error Status bits
+
+
+class Backend(Protocol):
+    """What the performer's control loop drives."""
+
+    name: str
+
+    def open(self) -> np.ndarray:
+        """Connect and set up; returns the arm's present pose (rad)."""
+
+    def send(self, goal: np.ndarray) -> Feedback:
+        """Command this tick's goal (rad) and read back; raises BackendFault on a fault."""
+
+    def safe_stop(self) -> str:
+        """Put the arm in its safe state at once; returns a sentence saying which."""
+
+    def close(self) -> None:
+        """Release the backend (the arm keeps its last state)."""
+
+
+class SimBackend:
+    """The arm model in MuJoCo, advanced in real time to each tick: position actuators track
+    the goals (the MJCF's kp, torque limits and back-EMF damping are the servo model)."""
+
+    name = "sim"
+
+    def __init__(self, arm: Arm | None = None, rested: bool = True):
+        self.arm = arm or load_arm()
+        self.rested = rested
+        self.model = copy.copy(self.arm.model)
+        self.data = mujoco.MjData(self.model)
+        self._q, self._v = self.arm.qpos_index, self.arm.dof_index
+        self._clock: float | None = None
+        self._goal: np.ndarray | None = None
+
+    def open(self) -> np.ndarray:
+        rest = self.arm.rest_pose()
+        self.data.qpos[self._q] = rest
+        mujoco.mj_forward(self.model, self.data)
+        if self.rested:  # torque off: only damping and friction hold the arm, gravity wins
+            gain = self.model.actuator_gainprm[:, 0].copy()
+            bias = self.model.actuator_biasprm[:, 1].copy()
+            self.model.actuator_gainprm[:, 0] = 0.0
+            self.model.actuator_biasprm[:, 1] = 0.0
+            for _ in range(round(REST_SETTLE / self.model.opt.timestep)):
+                mujoco.mj_step(self.model, self.data)
+            self.model.actuator_gainprm[:, 0], self.model.actuator_biasprm[:, 1] = gain, bias
+            self.data.qvel[:] = 0.0
+        pose = self.data.qpos[self._q].copy()
+        self.data.ctrl[:] = pose
+        self._clock = time.perf_counter()
+        return pose
+
+    def send(self, goal: np.ndarray) -> Feedback:
+        now = time.perf_counter()
+        dt = float(self.model.opt.timestep)
+        steps = min(int((now - self._clock) / dt), round(0.25 / dt))  # catch up, not forever
+        for _ in range(steps):
+            mujoco.mj_step(self.model, self.data)
+        self._clock += steps * dt if steps < round(0.25 / dt) else now - self._clock
+        self.data.ctrl[:] = np.clip(goal, self.arm.lower, self.arm.upper)
+        self._goal = self.data.ctrl.copy()
+        return Feedback(self.data.qpos[self._q].copy())
+
+    def safe_stop(self) -> str:
+        self.data.ctrl[:] = self.data.qpos[self._q]
+        return "all servos holding position"
+
+    def close(self) -> None:
+        pass
+
+
+class HwBackend:
+    """The servos on a Dynamixel bus (or `styler fake-bus`): set up and verified at open, the
+    bus watchdog armed, each tick a clamped goal write and a read, fed to the same supervisor
+    as `play --hw` (communication, hardware errors, tracking); every fault ends in the
+    configured safe state before BackendFault is raised."""
+
+    name = "hw"
+
+    def __init__(self, port: str | None = None, *, config: str | Path | None = None,
+                 baud: int | None = None):
+        self.config: ArmConfig = load_config(config)
+        self.port, self.baud = port, baud
+        self.bus: Bus | None = None
+        self.supervisor: _Supervisor | None = None
+        self.ticks = 0
+        self.health: Feedback | None = None
+
+    def open(self) -> np.ndarray:
+        self.bus = Bus(self.config, self.port, self.baud)
+        self.bus.__enter__()
+        self.supervisor = _Supervisor(self.bus, self.config,
+                                      self.config.safety.tracking_error_limit)
+        present = self.config.to_radians(self.bus.read_positions())
+        self.bus.arm_watchdog()
+        return present
+
+    def send(self, goal: np.ndarray) -> Feedback:
+        bus, sup = self.bus, self.supervisor
+        try:
+            sent = bus.write_goals(self.config.to_ticks(goal))
+            reading = bus.read(health=self.ticks % HEALTH_EVERY == 0)
+        except BusError as e:
+            self._fail(_Fault(e.kind, e.message))
+        except OSError as e:  # the adapter is gone
+            raise BackendFault("port", f"serial port lost ({e})", "unknown") from None
+        self.ticks += 1
+        _, fault = sup.feed(reading, sent)
+        if fault is not None:
+            self._fail(fault)
+        pose = np.where(reading.ok, self.config.to_radians(reading.ticks), np.nan)
+        if reading.hardware_error is not None:
+            self.health = Feedback(pose, reading.temperature.astype(float), None,
+                                   reading.hardware_error)
+        return Feedback(pose)
+
+    def _fail(self, fault: _Fault):
+        bus = self.bus
+        try:
+            if self.config.safety.safe_state == "torque_off":
+                bus.torque_off(exclude=fault.dead)
+                state = "torque_off"
+            else:
+                bus.hold(exclude=fault.dead, last=self.supervisor.last)
+                state = "hold"
+        except (BusError, OSError):
+            state = "unknown"
+        text = _state_message(bus, self.config, state, fault.dead, (), ())
+        raise BackendFault(fault.kind, f"{fault.what}; {text}", state) from None
+
+    def safe_stop(self) -> str:
+        try:
+            state = self.bus.safe_stop(last=self.supervisor.last)
+        except (BusError, OSError):
+            state = "unknown"
+        return _state_message(self.bus, self.config, state, (), (), ())
+
+    def close(self) -> None:
+        if self.bus is not None:
+            with contextlib.suppress(BusError, OSError):
+                self.bus.__exit__(None, None, None)
+            self.bus = None

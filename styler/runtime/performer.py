@@ -1,0 +1,693 @@
+"""The performer: styler as the live motion runtime of a social robot.
+
+One control loop (a thread) owns the backend and sends one goal per tick from the *plan*: goal
+samples already styled, bridged and physics-checked. Every other call is thread-safe, plans in
+the caller's thread or the planner's, and only commits finished, checked samples to the plan,
+`lead` seconds ahead of the loop, so the loop never waits for a check.
+
+    perform(gesture, emotion, intensity, when="queue" | "now" | "if_idle", blend=0.3)
+    set_mood(emotion | None, intensity, ramp, restyle="next" | "now")
+    stop()  (smooth, ~0.5 s, clears the queue) · estop()  (the backend's safe state at once)
+
+Every segment enters from the plan's own state at its splice tick (pose, velocity and
+acceleration) through a quintic bridge (styler.motion.transition), so a cut-in, a queue or a
+stop never jumps in position or speed. When nothing plays, breaths (styler.runtime.idle) styled
+by the mood fill the plan. Events ("queued", "started", "marker", "done", "cancelled",
+"refused", "mood", "stopped", "fault") go to every subscriber's queue, never blocking the loop.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+
+from styler.errors import InputError
+from styler.library import Library
+from styler.library.prepare import Prepared, prepare
+from styler.motion.trajectory import Trajectory
+from styler.motion.transition import at_rest, bridge, bridge_duration, state_at
+from styler.physics.check import CheckLimits, Report, check
+from styler.robot.arm import JOINTS, Arm, load_arm
+from styler.runtime.backends import Backend, BackendFault
+from styler.runtime.idle import breath
+from styler.runtime.performance import FINAL, WHEN, Performance
+from styler.style.transform import MAX_INTENSITY, Blend
+
+LEAD = 0.06
+"""s between a request and the tick where its first new goal is committed: the planning budget
+(style, bridge, check) of a cut-in. A plan that misses it is re-spliced further ahead."""
+
+HORIZON = 0.6
+"""s before the plan runs out at which the planner commits what comes next."""
+
+STOP_TIME = 0.5
+"""s of a smooth stop's deceleration."""
+
+ENTRY_SPEED = 1.0
+"""rad/s: the fastest joint of an entry bridge (calm; well below every servo's limit)."""
+
+RANGE_SLACK = 0.01
+"""rad outside its range a rested joint may read (on its hard stop) and still be entered from
+the range's edge."""
+
+PLANNER_WAKE = 0.02
+"""s between the planner's looks at the plan when nothing asks it."""
+
+
+@dataclass(eq=False)
+class Segment:
+    """Committed goal samples from tick `start`; `events` are (tick offset, event dict)."""
+
+    kind: str  # "gesture" | "idle" | "stop"
+    start: int
+    goals: np.ndarray  # (n, 9) rad, one per tick
+    performance: Performance | None = None
+    events: list[tuple[int, dict[str, Any]]] = field(default_factory=list)
+
+    @property
+    def end(self) -> int:
+        """First tick after the segment."""
+        return self.start + len(self.goals)
+
+
+@dataclass(frozen=True)
+class Mood:
+    """The standing emotion: gestures without their own and the idle motion take it."""
+
+    spec: str | None = None
+    intensity: float = 1.0
+    ramp: float = 1.0
+    since: float = 0.0  # performer time it was set
+    previous: tuple[str | None, float] = (None, 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready view."""
+        return {"emotion": self.spec, "intensity": self.intensity, "ramp": self.ramp}
+
+
+class Refusal(Exception):
+    """A request the performer will not carry out (handled inside; the handle says why)."""
+
+
+class Performer:
+    """A resident runtime on one backend; see the module docstring. Use as a context manager
+    or call `start()` and `close()`."""
+
+    def __init__(self, backend: Backend, *, library: Library | None = None,
+                 rate: float = 100.0, idle: bool = True, lead: float = LEAD,
+                 arm: Arm | None = None, limits: CheckLimits | None = None):
+        if not (math.isfinite(rate) and rate > 0):
+            raise InputError(f"must be a positive number of Hz, got {rate:g}", field="rate")
+        self.backend = backend
+        self.library = library or Library()
+        self.rate = float(rate)
+        self.arm = arm or load_arm()
+        self.limits = limits or CheckLimits(control_rate=self.rate)
+        self.lead_ticks = max(1, math.ceil(lead * self.rate))
+        self.idle_enabled = idle
+        self._servo_speed = self.limits.velocity_fraction * np.array(
+            [s.no_load_speed for s in self.arm.servos])
+        self._speed_limit = np.minimum(ENTRY_SPEED, self._servo_speed)
+        self._lock = threading.RLock()
+        self._plan: deque[Segment] = deque()
+        self._pending: deque[Performance] = deque()
+        self._performances: dict[str, Performance] = {}
+        self._tick = 0  # the next tick the loop sends
+        self._hold: np.ndarray | None = None  # goal held when the plan runs out
+        self._playing: Performance | None = None
+        self._mood = Mood()
+        self._idle_paused = False
+        self._subscribers: list[queue.SimpleQueue] = []
+        self._events: queue.SimpleQueue = queue.SimpleQueue()
+        self._wake = threading.Event()
+        self._running = False
+        self._fault: BackendFault | None = None
+        self._pose = np.full(len(JOINTS), np.nan)
+        self._velocity = np.zeros(len(JOINTS))
+        self._t0 = 0.0
+        self._threads: list[threading.Thread] = []
+        self.periods: deque[float] = deque(maxlen=100_000)  # measured loop periods, s
+        self.stopped = threading.Event()  # set when the loop has ended
+
+    # ---- lifecycle ----------------------------------------------------------------------
+
+    def start(self) -> Performer:
+        """Open the backend (from a rested arm: its present pose) and start the loop."""
+        present = self.backend.open()
+        self._hold = np.clip(present, self.arm.lower, self.arm.upper)
+        self._pose = present
+        self._running = True
+        self._t0 = time.perf_counter()
+        for target, name in ((self._loop, "performer-loop"), (self._planner, "performer-plan"),
+                             (self._dispatch, "performer-events")):
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            self._threads.append(thread)
+        return self
+
+    def __enter__(self) -> Performer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """End the loop (the arm holds its last goal) and release the backend."""
+        self._running = False
+        self._wake.set()
+        for thread in self._threads:
+            if thread is not threading.current_thread():
+                thread.join(timeout=5.0)
+        self.backend.close()
+
+    @property
+    def now(self) -> float:
+        """Seconds since the loop started."""
+        return time.perf_counter() - self._t0
+
+    # ---- the public API -----------------------------------------------------------------
+
+    def perform(self, gesture: str, emotion: str | None = None, intensity: float | None = None,
+                when: str = "queue", blend: float = 0.3) -> Performance:
+        """Style, check and schedule a gesture; returns its handle at once (queued, or refused
+        with the reason). Unknown names, a bad blend or option raise InputError and queue
+        nothing. `emotion` None takes the mood when the gesture starts."""
+        if when not in WHEN:
+            raise InputError(f"unknown policy {when!r}; use {', '.join(WHEN)}", field="when")
+        if not (isinstance(blend, int | float) and math.isfinite(blend) and 0 <= blend <= 5):
+            raise InputError(f"must be 0 to 5 s, got {blend!r}", field="blend")
+        if intensity is not None and not (isinstance(intensity, int | float)
+                                          and 0 <= intensity <= MAX_INTENSITY):
+            raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
+                             field="intensity")
+        self.library.gesture(gesture)  # unknown names raise here, listing the valid ones
+        if emotion is not None:
+            self.library.blend(emotion)
+        self._ensure_running()
+        handle = Performance(gesture, emotion or "", 1.0 if intensity is None else intensity,
+                             when, float(blend))
+        handle._cancel = self.cancel
+        if emotion is not None:  # its own emotion: style and check now, the caller waits
+            prepared = self._prepared(gesture, emotion, handle.intensity)
+            if not self._accept(handle, prepared):
+                return handle
+        with self._lock:
+            if when == "if_idle" and (self._playing is not None or self._pending):
+                self._refuse(handle, "busy", "something is playing (when=if_idle)")
+                return handle
+            self._performances[handle.id] = handle
+            if when == "now":
+                self._pending.appendleft(handle)
+            else:
+                self._pending.append(handle)
+            self._emit("queued", handle)
+        if when == "now":
+            self._commit_next(cut_in=True)
+        self._wake.set()
+        return handle
+
+    def cancel(self, handle: Performance) -> None:
+        """Drop a queued performance, or stop the playing one smoothly."""
+        with self._lock:
+            if handle in self._pending:
+                self._pending.remove(handle)
+                self._end(handle, "cancelled", "cancelled by the caller")
+                return
+            playing = self._playing is handle
+        if playing:
+            self._stop_motion(clear=False, reason="cancelled by the caller")
+
+    def set_mood(self, emotion: str | None, intensity: float = 1.0, ramp: float = 1.0,
+                 restyle: str = "next") -> Mood:
+        """Set the standing emotion (None: neutral). It ramps in over `ramp` s for the idle
+        motion and applies to the next gesture without its own emotion; `restyle="now"` also
+        re-styles the rest of a playing mood-styled gesture."""
+        if emotion is not None:
+            self.library.blend(emotion)
+        if not (isinstance(intensity, int | float) and 0 <= intensity <= MAX_INTENSITY):
+            raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
+                             field="intensity")
+        if not (isinstance(ramp, int | float) and 0 <= ramp <= 60):
+            raise InputError(f"must be 0 to 60 s, got {ramp!r}", field="ramp")
+        if restyle not in ("next", "now"):
+            raise InputError(f"unknown {restyle!r}; use next or now", field="restyle")
+        with self._lock:
+            old = self._mood
+            self._mood = Mood(emotion, float(intensity), float(ramp), self.now,
+                              (old.spec, old.intensity))
+            self._emit("mood", None, **self._mood.to_dict())
+            if restyle == "now" and self._playing is not None and not self._playing.emotion:
+                self._restyle(self._playing)
+        self._wake.set()
+        return self._mood
+
+    def stop(self) -> None:
+        """Decelerate smoothly to a hold (about STOP_TIME s) and clear the queue; idle
+        resumes with the next gesture."""
+        self._ensure_running()
+        with self._lock:
+            while self._pending:
+                self._end(self._pending.popleft(), "cancelled", "stopped")
+            self._idle_paused = True
+        self._stop_motion(clear=True, reason="stopped")
+
+    def estop(self) -> str:
+        """The backend's safe state at once (hold or torque off); the performer ends."""
+        with self._lock:
+            self._running = False
+            state = self.backend.safe_stop()
+            self._plan.clear()
+            for handle in [*self._pending, *([self._playing] if self._playing else [])]:
+                self._end(handle, "cancelled", "emergency stop")
+            self._pending.clear()
+            self._emit("stopped", None, state=state, emergency=True)
+        return state
+
+    def subscribe(self) -> queue.SimpleQueue:
+        """A queue that receives every event from now on (dicts)."""
+        q: queue.SimpleQueue = queue.SimpleQueue()
+        with self._lock:
+            self._subscribers.append(q)
+        return q
+
+    def unsubscribe(self, q: queue.SimpleQueue) -> None:
+        """Stop delivering events to `q`."""
+        with self._lock:
+            if q in self._subscribers:
+                self._subscribers.remove(q)
+
+    def performance(self, performance_id: str) -> Performance:
+        """A handle by id (InputError if unknown)."""
+        try:
+            return self._performances[performance_id]
+        except KeyError:
+            raise InputError(f"no performance {performance_id!r}", field="id") from None
+
+    def state(self) -> dict[str, Any]:
+        """What the arm does now: pose and velocity (measured), mood, what plays and waits."""
+        with self._lock:
+            return {
+                "pose": [None if math.isnan(v) else float(v) for v in self._pose],
+                "velocity": [float(v) for v in self._velocity],
+                "mood": self._mood.to_dict(),
+                "playing": self._playing.id if self._playing else None,
+                "queue": [p.id for p in self._pending],
+                "backend": self.backend.name,
+                "running": self._running,
+                "fault": self._fault.message if self._fault else None,
+                "t": self.now,
+            }
+
+    # ---- planning -----------------------------------------------------------------------
+
+    def _ensure_running(self) -> None:
+        if not self._running:
+            reason = self._fault.message if self._fault else "the performer is not running"
+            raise InputError(reason, field="performer")
+
+    @lru_cache(maxsize=128)  # noqa: B019 (one performer per process, the cache is its own)
+    def _prepared(self, gesture: str, emotion: str, intensity: float) -> Prepared:
+        return prepare(self.library.gesture(gesture), self.library.blend(emotion), intensity,
+                       fix=True, limits=self.limits, arm=self.arm)
+
+    def _accept(self, handle: Performance, prepared: Prepared) -> bool:
+        """Fill in duration and markers, or refuse an infeasible gesture."""
+        if prepared.playable is None:
+            report = prepared.report
+            self._refuse(handle, "infeasible",
+                         f"{prepared.emotion} {handle.gesture} at intensity "
+                         f"{prepared.intensity:g} is not feasible even after repair",
+                         report)
+            return False
+        handle.duration = prepared.playable.duration
+        handle.markers = [{"name": n, "t": t} for n, t in markers(prepared.playable)]
+        return True
+
+    def _refuse(self, handle: Performance, kind: str, reason: str,
+                report: Report | None = None) -> None:
+        handle.refusal = kind
+        if report is not None:
+            handle.violations = [{"kind": v.kind, "joint": v.joint, "time": v.time,
+                                  "value": v.value, "limit": v.limit}
+                                 for v in report.violations]
+        self._performances[handle.id] = handle
+        self._end(handle, "refused", reason)
+
+    def _mood_blend(self, at: float) -> tuple[Blend, str]:
+        """The mood as a blend at performer time `at` (ramping from the previous one)."""
+        mood = self._mood
+        u = 1.0 if mood.ramp <= 0 else min(1.0, max(0.0, (at - mood.since) / mood.ramp))
+        terms: list = []
+        names = []
+        for spec, weight in ((mood.previous[0], mood.previous[1] * (1 - u)),
+                             (mood.spec, mood.intensity * u)):
+            if spec and weight > 0:
+                terms += self.library.blend(spec).scaled(weight).terms
+                names.append(f"{spec}@{weight:.3g}")
+        return Blend(tuple(terms)), "+".join(names) or "neutral"
+
+    def _splice_state(self, tick: int) -> np.ndarray:
+        """(pose, velocity, acceleration) the plan commands at `tick`; drops what comes after."""
+        for seg in self._plan:
+            if seg.start <= tick < seg.end:
+                return state_at(seg.goals, tick - seg.start, self.rate)
+        last = self._plan[-1].goals[-1] if self._plan else self._hold
+        return at_rest(last)
+
+    def _cut(self, tick: int) -> None:
+        """Drop every committed sample from `tick` on; performances that lose their segment
+        are cancelled unless they are being replaced by the caller."""
+        kept: deque[Segment] = deque()
+        for seg in self._plan:
+            if seg.end <= tick:
+                kept.append(seg)
+            elif seg.start < tick:
+                seg.goals = seg.goals[: tick - seg.start]
+                seg.events = [(k, e) for k, e in seg.events if k < tick - seg.start]
+                kept.append(seg)
+        self._plan = kept
+
+    def _entry(self, state: np.ndarray, body: np.ndarray, blend: float) -> Trajectory:
+        """The bridge from `state` to the state the body's goals start in, at least `blend`
+        long and within the entry speed (two samples when already there)."""
+        start = state.copy()
+        inside = np.clip(start[0], self.arm.lower, self.arm.upper)
+        start[0] = np.where(np.abs(start[0] - inside) <= RANGE_SLACK, inside, start[0])
+        end = state_at(body, 0, self.rate)
+        if np.max(np.abs(start - end)) < 1e-6:
+            return Trajectory(np.array([0.0, 1.0 / self.rate]), np.stack([end[0], end[0]]))
+        limit = np.minimum(np.maximum.reduce([self._speed_limit, np.abs(start[1]),
+                                               np.abs(end[1])]), self._servo_speed)
+        duration = bridge_duration(start, end, limit, max(blend, 2.0 / self.rate))
+        return bridge(start, end, duration, self.rate)
+
+    def _samples(self, motion: Trajectory) -> np.ndarray:
+        """Goals at every tick of a motion starting at its first sample."""
+        n = math.ceil(motion.duration * self.rate - 1e-9) + 1
+        t = np.minimum(np.arange(n) / self.rate, motion.duration)
+        return motion.at(motion.times[0] + t)
+
+    def _checked(self, entry: Trajectory, body: np.ndarray) -> Report:
+        """The physics check of a segment as it will be streamed (entry, then body)."""
+        goals = np.vstack([self._samples(entry)[:-1], body])
+        motion = Trajectory(np.arange(len(goals)) / self.rate, goals)
+        return check(motion, self.arm, limits=CheckLimits(
+            **{**self.limits.__dict__, "margin": 0.0}))
+
+    def _commit_next(self, cut_in: bool = False) -> None:
+        """Commit the next pending performance: at once (cut-in) or when the plan ends."""
+        with self._lock:
+            if not self._pending:
+                return
+            handle = self._pending[0]
+            splice = self._tick + self.lead_ticks
+            if not cut_in:
+                gesture_end = max((s.end for s in self._plan if s.kind != "idle"),
+                                  default=0)
+                splice = max(splice, gesture_end)
+            emotion = handle.emotion
+            mood_name = ""
+            state = self._splice_state(splice)
+        if emotion:
+            prepared = self._prepared(handle.gesture, emotion, handle.intensity)
+        else:
+            blend, mood_name = self._mood_blend(self.now + HORIZON)
+            prepared = prepare(self.library.gesture(handle.gesture), blend,
+                               handle.intensity, fix=True, limits=self.limits, arm=self.arm)
+        with self._lock:
+            if handle not in self._pending:
+                return  # cancelled meanwhile
+            if prepared.playable is None:
+                self._pending.remove(handle)
+            if not self._accept(handle, prepared):
+                return
+        body = self._samples(prepared.playable)
+        blend_time = handle.blend if cut_in else 0.0
+        if handle.reason == "restyled":  # join the new styling a blend after where it had got
+            skip = round(handle._progress * len(body) + blend_time * self.rate)
+            body = body[min(len(body) - 2, skip):]
+        try:
+            entry = self._entry(state, body, blend_time)
+        except ValueError as e:
+            with self._lock:
+                if handle in self._pending:
+                    self._pending.remove(handle)
+                    self._refuse(handle, "infeasible", f"no entry from the present motion: {e}")
+            return
+        report = self._checked(entry, body)
+        with self._lock:
+            if handle not in self._pending:
+                return
+            if not report.feasible:
+                self._pending.remove(handle)
+                self._refuse(handle, "infeasible", "its entry from the present motion is not "
+                             "feasible", report)
+                return
+            if splice < self._tick + 1:  # planning took longer than the lead: plan again
+                self._wake.set()
+                return
+            if np.max(np.abs(self._splice_state(splice) - state)) > 1e-9:
+                return  # the plan changed under us: the planner tries again
+            self._pending.remove(handle)
+            for seg in self._plan:  # what the cut-in replaces
+                other = seg.performance
+                if cut_in and other is not None and other is not handle and seg.end > splice \
+                        and not other.ended:
+                    self._end(other, "cancelled", f"cut in by {handle.id}")
+            self._cut(splice)
+            entry_goals = self._samples(entry)[:-1]
+            handle.entry = len(entry_goals) / self.rate
+            if mood_name:
+                handle.emotion = f"mood:{mood_name}"
+            offset = len(entry_goals)
+            events = [] if handle.reason == "restyled" else [(0, {"event": "started"})]
+            handle.reason = ""
+            events += [(offset + round(m["t"] * self.rate), {"event": "marker", **m})
+                       for m in handle.markers]
+            events.append((offset + len(body) - 1, {"event": "done"}))
+            self._plan.append(Segment("gesture", splice, np.vstack([entry_goals, body]),
+                                      handle, events))
+            self._idle_paused = False
+
+    def _restyle(self, handle: Performance) -> None:
+        """Re-style the rest of a playing mood-styled gesture under the new mood: it is
+        re-entered from the present motion (a cut-in of itself) where it had got to."""
+        seg = next((s for s in self._plan if s.performance is handle), None)
+        if seg is None:
+            return
+        body_start = seg.start + round((handle.entry or 0.0) * self.rate)
+        done = (self._tick + self.lead_ticks - body_start) / max(len(seg.goals), 1)
+        handle._progress = min(max(done, 0.0), 1.0)
+        handle.reason = "restyled"
+        self._pending.appendleft(handle)
+        self._playing = None
+        threading.Thread(target=self._commit_next, kwargs={"cut_in": True}, daemon=True).start()
+
+    def _stop_motion(self, clear: bool, reason: str) -> None:
+        """Commit a smooth deceleration to a hold from LEAD ahead."""
+        with self._lock:
+            splice = self._tick + self.lead_ticks
+            state = self._splice_state(splice)
+            q, v = state[0], state[1]
+            end = at_rest(np.clip(q + 0.5 * STOP_TIME * v, self.arm.lower, self.arm.upper))
+            duration = bridge_duration(state, end, np.inf, STOP_TIME)
+            stop = bridge(state, end, duration, self.rate, "stop")
+            goals = self._samples(stop)
+            if self._playing is not None:
+                self._end(self._playing, "cancelled", reason)
+            self._cut(splice)
+            self._plan.append(Segment("stop", splice, goals, None,
+                                      [(len(goals) - 1, {"event": "stopped"})]))
+
+    def _planner(self) -> None:
+        """Commit what comes next as the plan runs out: a queued gesture, else a breath."""
+        while self._running:
+            self._wake.wait(PLANNER_WAKE)
+            self._wake.clear()
+            if not self._running:
+                break
+            try:
+                with self._lock:
+                    remaining = (max((s.end for s in self._plan), default=0) - self._tick) \
+                        / self.rate
+                    pending = bool(self._pending)
+                    idle = self.idle_enabled and not self._idle_paused
+                if pending and remaining < HORIZON:
+                    self._commit_next()
+                elif idle and remaining < HORIZON:
+                    self._commit_idle()
+            except Exception as e:  # a planning bug must not kill the runtime silently
+                self._emit("fault", None, kind="planner", message=f"planner: {e!r}")
+
+    def _commit_idle(self) -> None:
+        blend, _ = self._mood_blend(self.now + HORIZON)
+        breath_motion = _styled_breath(self, blend)
+        if breath_motion is None:
+            return
+        body = self._samples(breath_motion)
+        with self._lock:
+            if self._pending:
+                return
+            splice = max(self._tick + self.lead_ticks,
+                         max((s.end for s in self._plan), default=0))
+            state = self._splice_state(splice)
+        entry = self._entry(state, body, 0.5)
+        report = self._checked(entry, body) if len(entry) > 2 else None
+        if report is not None and not report.feasible:
+            return
+        with self._lock:
+            if self._pending or splice < self._tick + 1:
+                return
+            if max((s.end for s in self._plan), default=0) > splice:
+                return
+            goals = np.vstack([self._samples(entry)[:-1], body])
+            self._plan.append(Segment("idle", splice, goals))
+
+    # ---- the control loop -----------------------------------------------------------------
+
+    def _loop(self) -> None:
+        dt = 1.0 / self.rate
+        next_time = time.perf_counter()
+        last = None
+        while self._running:
+            _sleep_until(next_time)
+            start = time.perf_counter()
+            if last is not None:
+                self.periods.append(start - last)
+            last = start
+            late = int((start - next_time) / dt)
+            with self._lock:
+                if not self._running:
+                    break
+                tick = self._tick
+                goal, events = self._goal(tick)
+                self._tick = tick + 1 + late  # an overrun skips ticks: the plan stays on time
+            try:
+                feedback = self.backend.send(goal)
+            except BackendFault as fault:
+                self._on_fault(fault)
+                break
+            pose = feedback.pose
+            with self._lock:
+                self._velocity = (pose - self._pose) * self.rate if np.all(
+                    np.isfinite(self._pose)) else np.zeros_like(pose)
+                self._pose = pose
+                for handle, event in events:
+                    self._on_event(handle, event)
+            if late:
+                next_time += late * dt
+            next_time += dt
+        self.stopped.set()
+
+    def _goal(self, tick: int) -> tuple[np.ndarray, list]:
+        """This tick's goal and the events due (lock held): drops finished segments."""
+        events = []
+        while self._plan and self._plan[0].end <= tick:
+            done = self._plan.popleft()
+            events += [(done.performance, e) for k, e in done.events if done.start + k >= tick]
+            self._hold = done.goals[-1]
+        if not self._plan or self._plan[0].start > tick:
+            return self._hold, events
+        seg = self._plan[0]
+        k = tick - seg.start
+        events += [(seg.performance, e) for j, e in seg.events if j == k]
+        return seg.goals[k], events
+
+    def _on_event(self, handle: Performance | None, event: dict[str, Any]) -> None:
+        kind = event["event"]
+        if kind == "started" and handle is not None:
+            if handle.ended:
+                return
+            handle.state = "playing"
+            self._playing = handle
+        if kind == "done" and handle is not None:
+            if self._playing is handle:
+                self._playing = None
+            self._end(handle, "done")
+            return
+        if handle is not None and handle.ended:
+            return
+        extra = {k: v for k, v in event.items() if k != "event"}
+        self._emit(kind, handle, **extra)
+
+    def _end(self, handle: Performance, state: str, reason: str = "") -> None:
+        if handle.finish(state, reason):
+            if self._playing is handle:
+                self._playing = None
+            extra = {"reason": reason} if reason else {}
+            if handle.refusal:
+                extra["refusal"] = handle.refusal
+            self._emit(state, handle, **extra)
+
+    def _on_fault(self, fault: BackendFault) -> None:
+        with self._lock:
+            self._running = False
+            self._fault = fault
+            for handle in [*self._pending, *([self._playing] if self._playing else [])]:
+                self._end(handle, "failed", fault.message)
+            self._pending.clear()
+            self._plan.clear()
+            self._emit("fault", None, kind=fault.kind, message=fault.message,
+                       safe_state=fault.safe_state)
+        self._wake.set()
+
+    # ---- events -------------------------------------------------------------------------
+
+    def _emit(self, kind: str, handle: Performance | None, **extra: Any) -> None:
+        event = {"event": kind, "id": handle.id if handle else None, "t": round(self.now, 4),
+                 **extra}
+        self._events.put(event)
+
+    def _dispatch(self) -> None:
+        """Hands events to the subscribers off the loop's thread."""
+        while self._running or not self._events.empty():
+            try:
+                event = self._events.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            with self._lock:
+                subscribers = list(self._subscribers)
+            for q in subscribers:
+                q.put(event)
+
+
+def markers(motion: Trajectory) -> list[tuple[str, float]]:
+    """A styled gesture's named instants (s from its start), from its metadata."""
+    t0 = float(motion.times[0])
+    return [(str(name), float(t) - t0) for name, t in motion.metadata.get("markers", ())]
+
+
+def _styled_breath(performer: Performer, blend: Blend) -> Trajectory | None:
+    """One breath styled by the mood, checked (cached per mood); None if infeasible."""
+    key = blend.name
+    cache: dict[str, Trajectory | None] = performer.__dict__.setdefault("_breaths", {})
+    if key not in cache:
+        neutral = breath(performer.arm, performer.rate)
+        prepared = prepare(neutral, blend, 1.0, fix=True, limits=performer.limits,
+                           arm=performer.arm)
+        cache[key] = prepared.playable
+        if len(cache) > 64:
+            cache.pop(next(iter(cache)))
+    return cache[key]
+
+
+def _sleep_until(deadline: float, spin: float = 0.0005) -> None:
+    while True:
+        left = deadline - time.perf_counter()
+        if left <= 0:
+            return
+        if left > spin:
+            time.sleep(left - spin)
+
+
+Callback = Callable[[dict[str, Any]], None]
+__all__ = ["FINAL", "Mood", "Performance", "Performer", "Segment", "markers"]
