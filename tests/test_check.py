@@ -283,10 +283,150 @@ def test_peak_torque_from_inertia(arm):
     torque = [v for v in bad.violations if v.kind == "torque"]
     assert {v.joint for v in torque} == {"sternum_twist"}
     assert all(v.value > v.limit and v.value <= peak + 1e-9 for v in torque)
-    assert bad.joint("sternum_twist").peak_torque > bad.joint("sternum_twist").torque_limit
+    twist = bad.joint("sternum_twist")
+    assert twist.peak_torque == pytest.approx(peak, rel=1e-9)
+    assert twist.worst_torque > twist.worst_torque_limit
     good = check(shake(0.5), arm, limits=FAST)
     assert "torque" not in good.kinds
-    assert good.joint("sternum_twist").peak_torque <= good.joint("sternum_twist").torque_limit
+    calm = good.joint("sternum_twist")
+    assert calm.worst_torque <= calm.worst_torque_limit
+
+
+def _slow_swing(arm, duration: float = 2 * math.pi, rate: float = 100.0):
+    """Shoulder raised and elbow bent by 0.2 rad over one 2π-s period from the rest pose, with
+    its exact (q, q̇, q̈) as functions of time."""
+    rest = arm.rest_pose()
+    cols = [J["shoulder_flex"], J["elbow_flex"]]
+
+    def motion(t):
+        t = np.asarray(t, dtype=float)[:, None]
+        s, c = np.sin(t), np.cos(t)
+        q = np.tile(rest, (len(t), 1))
+        qd, qdd = np.zeros_like(q), np.zeros_like(q)
+        q[:, cols] = rest[cols] + 0.2 * np.hstack([s, 1 - c])
+        qd[:, cols] = 0.2 * np.hstack([c, s])
+        qdd[:, cols] = 0.2 * np.hstack([-s, c])
+        return q, qd, qdd
+
+    t = np.linspace(0.0, duration, round(duration * rate) + 1)
+    return Trajectory(t, motion(t)[0]), motion
+
+
+def _mechanical_torque(arm, q, qd, qdd) -> np.ndarray:
+    """mj_inverse of the full model (limits, contacts, frictionloss off) less the back-EMF
+    damper b·q̇, plus Coulomb friction f·tanh(q̇/0.01): the torque the check documents."""
+    model = mujoco.MjModel.from_xml_path(str(arm.path))
+    off = mujoco.mjtDisableBit
+    model.opt.disableflags |= (int(off.mjDSBL_LIMIT) | int(off.mjDSBL_CONTACT)
+                               | int(off.mjDSBL_FRICTIONLOSS))
+    data = mujoco.MjData(model)
+    dof = [model.jnt_dofadr[model.joint(name).id] for name in JOINTS]
+    qadr = [model.jnt_qposadr[model.joint(name).id] for name in JOINTS]
+    out = np.empty_like(q)
+    for k in range(len(q)):
+        data.qpos[qadr], data.qvel[dof], data.qacc[dof] = q[k], qd[k], qdd[k]
+        mujoco.mj_inverse(model, data)
+        out[k] = data.qfrc_inverse[dof]
+    damping, friction = model.dof_damping[dof], model.dof_frictionloss[dof]
+    return out - damping * qd + friction * np.tanh(qd / 0.01)
+
+
+def test_peak_torque_is_the_largest_torque_not_the_least_headroom(arm):
+    """On a slow swing shoulder_flex needs most torque near the top (slow, gravity), and has
+    least headroom while rising (torque along the motion, band edge lowered by the speed)."""
+    traj, motion = _slow_swing(arm)
+    report = check(traj, arm, limits=FAST)
+    times = np.linspace(0.0, report.duration, round(report.duration * report.rate) + 1)
+    q, qd, qdd = motion(times)
+    j = J["shoulder_flex"]
+    tau = _mechanical_torque(arm, q, qd, qdd)[:, j]
+    s = _servo(arm, "shoulder_flex")
+    ratio = qd[:, j] / s.no_load_speed
+    edge = 0.8 * s.stall_torque * np.where(tau >= 0, 1 - ratio, 1 + ratio)
+    peak, worst = np.argmax(np.abs(tau)), np.argmax(np.abs(tau) - edge)
+    flex = report.joint("shoulder_flex")
+    assert flex.peak_torque == pytest.approx(abs(tau[peak]), abs=2e-3)
+    assert flex.peak_torque_time == pytest.approx(times[peak], abs=2.5 / report.rate)
+    assert flex.worst_torque == pytest.approx(abs(tau[worst]), abs=2e-3)
+    assert flex.worst_torque_limit == pytest.approx(edge[worst], abs=2e-3)
+    assert flex.worst_torque_time == pytest.approx(times[worst], abs=2.5 / report.rate)
+    assert flex.peak_torque > flex.worst_torque + 0.1  # different instants, different torques
+    assert abs(flex.peak_torque_time - flex.worst_torque_time) > 0.5
+    assert report.feasible
+
+
+def _pron_inertia(model) -> float:
+    """Inertia (kg·m²) about the wrist_pron axis at zero wrist angles: the carried bodies' COMs
+    lie on that axis and their frames are unrotated, so it is the sum of their I_zz."""
+    total = 0.0
+    for b in _subtree(model, model.body("forearm_distal").id):
+        assert np.allclose(model.body_iquat[b], [1, 0, 0, 0])
+        assert np.allclose(model.body_quat[b], [1, 0, 0, 0])
+        assert np.allclose(model.body_ipos[b][:2], 0.0)
+        total += model.body_inertia[b, 2]
+    return total
+
+
+def _surge(arm, speed: float, rise: float, fall: float, start: float, rate: float = 200.0):
+    """wrist_pron reaching `speed` in `rise` s, ω = W(1 − cos πt/rise)/2, then slowing to rest
+    over `fall` s, ω = W(1 + cos π(t − rise)/fall)/2: the trajectory and exact (q, q̇, q̈)(t)."""
+
+    def motion(t):
+        t = np.asarray(t, dtype=float)
+        u = t - rise
+        up = t < rise
+        q = start + speed / 2 * np.where(
+            up, t - rise / np.pi * np.sin(np.pi * t / rise),
+            rise + u + fall / np.pi * np.sin(np.pi * u / fall))
+        qd = speed / 2 * np.where(up, 1 - np.cos(np.pi * t / rise), 1 + np.cos(np.pi * u / fall))
+        qdd = speed * np.pi / 2 * np.where(up, np.sin(np.pi * t / rise) / rise,
+                                           -np.sin(np.pi * u / fall) / fall)
+        return q, qd, qdd
+
+    t = np.linspace(0.0, rise + fall, round((rise + fall) * rate) + 1)
+    positions = np.tile(arm.rest_pose(), (len(t), 1))
+    positions[:, J["wrist_pron"]] = motion(t)[0]
+    return Trajectory(t, positions), motion
+
+
+@pytest.mark.parametrize("backwards", [False, True])
+def test_each_side_of_the_torque_band(arm, backwards):
+    """The band −d·τs(1 + ω/ω0) ≤ τ ≤ d·τs(1 − ω/ω0) limits torque along the motion more.
+    wrist_pron is pure inertia, τ = I·q̈ + f·tanh(q̇/0.01). A fast surge (torque along the
+    motion) is outside its side and would be inside the other; the same surge played backwards
+    (a fast stop, torque against the motion) is inside its side and would be outside the other."""
+    s = _servo(arm, "wrist_pron")
+    inertia = _pron_inertia(arm.model) + s.armature
+    derate = 0.8
+    surge, motion = _surge(arm, 0.6 * s.no_load_speed, 0.08, 0.5, -0.55)
+    traj = surge.replace(positions=surge.positions[::-1]) if backwards else surge
+
+    def speed_and_torque(t):
+        _, qd, qdd = motion(surge.duration - t if backwards else t)
+        qd = -qd if backwards else qd
+        return qd, inertia * qdd + s.friction * np.tanh(qd / 0.01)
+
+    qd, tau = speed_and_torque(np.linspace(0.0, surge.duration, 20001))
+    ratio = qd / s.no_load_speed
+    band = derate * s.stall_torque
+    own = band * (1 - np.sign(tau) * ratio)  # τ ≥ 0: τs(1 − ω/ω0); τ < 0: τs(1 + ω/ω0)
+    swapped = band * (1 + np.sign(tau) * ratio)
+    outside_own = np.max(np.abs(tau) - own)
+    outside_swapped = np.max(np.abs(tau) - swapped)
+    report = check(traj, arm, limits=CheckLimits(simulate=False, derate=derate))
+    if backwards:
+        assert outside_own < -0.1 and outside_swapped > 0.1  # inside, would be outside
+        assert report.feasible
+        assert report.joint("wrist_pron").peak_torque == pytest.approx(np.abs(tau).max(),
+                                                                       rel=0.01)
+    else:
+        assert outside_own > 0.1 and outside_swapped < -0.1  # outside, would be inside
+        assert report.kinds == {"torque"}
+        (v,) = report.violations
+        w, t = speed_and_torque(np.array([v.worst_time]))
+        assert v.joint == "wrist_pron" and t[0] > 0 and w[0] > 0
+        assert v.limit == pytest.approx(band * (1 - w[0] / s.no_load_speed), abs=0.01)
+        assert v.value - v.limit == pytest.approx(outside_own, abs=0.02)
 
 
 def _sternum_gravity(arm, pose) -> float:
@@ -350,6 +490,48 @@ def test_collision_with_the_table(arm):
     assert check(short, arm, limits=FAST).feasible
 
 
+BODY_AND_ARM_CONTACTS = {
+    "chest/hand": ({"shoulder_flex": 0.9, "shoulder_rot": 1.3, "elbow_flex": 2.2},
+                   {"elbow_flex": 1.9}),  # hand to the chest, and its twin short of it
+    "pelvis/hand": ({"shoulder_flex": 0.0, "shoulder_rot": 0.8, "elbow_flex": 0.9},
+                    {"shoulder_rot": 0.4}),  # forearm turned in: hand into the pelvis
+    "upper_arm/hand": ({"elbow_flex": 2.57, "wrist_pron": 0.8, "wrist_flex": -1.27,
+                        "wrist_dev": 0.32}, {"wrist_pron": 0.0}),  # hand folded onto upper arm
+}
+"""Poses (inside the joint margins) whose hand goes into the chest, the pelvis or its own upper
+arm, and the change that keeps each clear."""
+
+
+def _deepest(arm, traj, pair: str) -> float:
+    """Deepest penetration (m) between the two named geoms along the trajectory (MuJoCo's full
+    position pass at 200 Hz)."""
+    model = arm.model
+    ids = {model.geom(name).id for name in pair.split("/")}
+    data = mujoco.MjData(model)
+    deepest = 0.0
+    for t in np.linspace(traj.times[0], traj.times[-1], round(traj.duration * 200) + 1):
+        data.qpos[arm.qpos_index] = traj.at(np.array([t]))[0]
+        mujoco.mj_fwdPosition(model, data)
+        for c in data.contact[: data.ncon]:
+            if set(c.geom) == ids:
+                deepest = max(deepest, -c.dist)
+    return deepest
+
+
+@pytest.mark.parametrize("pair", list(BODY_AND_ARM_CONTACTS))
+def test_collision_with_the_body_and_the_arm_itself(arm, pair):
+    pose, clear = BODY_AND_ARM_CONTACTS[pair]
+    into = keyed_motion([{}, pose, {}], [0, 1.5, 3.0])
+    short = keyed_motion([{}, {**pose, **clear}, {}], [0, 1.5, 3.0])
+    bad = check(into, arm, limits=FAST)
+    assert bad.kinds == {"collision"}
+    assert {v.joint for v in bad.violations} == {pair}
+    depth = _deepest(arm, into, pair)
+    assert depth > FAST.collision_tolerance
+    assert max(v.value for v in bad.violations) == pytest.approx(depth, rel=1e-6)
+    assert check(short, arm, limits=FAST).feasible
+
+
 def test_collision_tolerance(arm):
     into = keyed_motion([{}, TABLE_REACH, {}], [0, 1.5, 3.0])
     depth = max(v.value for v in check(into, arm, limits=FAST).violations)
@@ -393,7 +575,7 @@ def test_neutral_wave_is_comfortably_feasible(arm):
     report = check(keyed_motion(keys, times), arm)
     assert report.feasible, format_report(report)
     for j in report.joints:
-        assert j.peak_torque < 0.9 * j.torque_limit
+        assert j.worst_torque < 0.9 * j.worst_torque_limit
         assert j.tracking_shape < 0.6 * report.limits.tracking_tolerance
 
 
@@ -407,8 +589,9 @@ def test_report_to_dict_is_json_with_si_fields(arm):
     data = json.loads(json.dumps(report.to_dict()))
     assert data["feasible"] is False
     assert [j["name"] for j in data["joints"]] == list(JOINTS)
-    for key in ("name", "peak_torque", "torque_limit", "rms_torque", "peak_velocity",
-                "velocity_limit", "min_limit_margin", "tracking_rmse"):
+    for key in ("name", "peak_torque", "peak_torque_time", "worst_torque", "worst_torque_limit",
+                "worst_torque_time", "rms_torque", "peak_velocity", "velocity_limit",
+                "min_limit_margin", "tracking_rmse"):
         assert key in data["joints"][0]
     for key in ("kind", "joint", "time", "value", "limit"):
         assert key in data["violations"][0]

@@ -8,12 +8,16 @@ import sys
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from conftest import keyed_motion
 
 from styler.cli import main
+from styler.motion.files import write_trajectory
+from styler.robot.arm import JOINTS, load_arm
 
 KEYS = {"feasible", "joints", "violations"}
-JOINT_KEYS = {"name", "peak_torque", "torque_limit", "rms_torque", "peak_velocity",
-              "velocity_limit", "min_limit_margin", "tracking_rmse"}
+JOINT_KEYS = {"name", "peak_torque", "peak_torque_time", "worst_torque", "worst_torque_limit",
+              "worst_torque_time", "rms_torque", "peak_velocity", "velocity_limit",
+              "min_limit_margin", "tracking_rmse"}
 
 
 def run(argv, capsys):
@@ -26,13 +30,36 @@ def run(argv, capsys):
 
 
 def test_check_json_for_a_shipped_pair(capsys):
+    """angry knock at intensity 1 is feasible as is (docs/library.md)."""
     code, out, _ = run(["check", "angry", "knock", "--json"], capsys)
     doc = json.loads(out)
-    assert set(doc) >= KEYS and code == (0 if doc["feasible"] else 1)
-    assert [j["name"] for j in doc["joints"]][:2] == ["sternum_flex", "sternum_twist"]
+    assert set(doc) >= KEYS
+    assert code == 0 and doc["feasible"] is True and doc["violations"] == []
+    assert [j["name"] for j in doc["joints"]] == list(JOINTS)
     for j in doc["joints"]:
         assert set(j) >= JOINT_KEYS
-        assert j["peak_velocity"] <= j["velocity_limit"] or not doc["feasible"]
+        assert j["peak_velocity"] <= j["velocity_limit"]
+        assert j["worst_torque"] <= j["worst_torque_limit"]
+        assert j["peak_torque"] >= j["worst_torque"]
+
+
+def test_check_exit_code_is_the_verdict_known_by_construction(tmp_path, capsys):
+    """A gesture file turning the wrist 0.5 rad in 1 s exits 0; the same move taken 0.1 rad past
+    wrist_pron's upper limit exits 1, with that limit as its only kind of violation."""
+    upper = load_arm().upper[JOINTS.index("wrist_pron")]
+    for name, peak, expected in [("inside", 0.5, 0), ("beyond", upper + 0.1, 1)]:
+        path = write_trajectory(keyed_motion([{}, {"wrist_pron": peak}, {}], [0.0, 1.0, 2.0]),
+                                tmp_path / f"{name}.json")
+        code, out, _ = run(["check", "neutral", path, "--json"], capsys)
+        doc = json.loads(out)
+        assert code == expected, (name, doc["violations"])
+        if expected == 0:
+            assert doc["feasible"] is True and doc["violations"] == []
+        else:
+            assert doc["feasible"] is False
+            assert {(v["kind"], v["joint"]) for v in doc["violations"]} == {("limit", "wrist_pron")}
+            assert max(v["value"] for v in doc["violations"]) == pytest.approx(upper + 0.1,
+                                                                               abs=1e-6)
 
 
 def test_infeasible_is_exit_1_and_fix_repairs_it(capsys):

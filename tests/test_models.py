@@ -84,10 +84,60 @@ def test_actuator_ctrlrange_is_the_joint_range(spec_and_model):
         assert model.actuator_ctrlrange[a] == pytest.approx(model.jnt_range[j], abs=1e-12)
 
 
-def test_sites_exist(spec_and_model):
-    _, _, model = spec_and_model
-    for site in ("wrist", "hand"):
-        assert model.site(site).id >= 0
+SHOULDER = np.array([0.0, -0.16, 0.31])  # m, above the sternum_flex axis, at zero angles
+STERNUM_AXIS = np.array([0.0, 0.0, 0.04])  # m, above the pelvis top
+UPPER_ARM, FOREARM, HAND = 0.22, 0.175, 0.09  # m: to the elbow, the wrist centre, the hand site
+
+
+def _down(angle):
+    """Unit vector of a link swung forward by `angle` from hanging straight down."""
+    return np.array([np.sin(angle), 0.0, -np.cos(angle)])
+
+
+def _sites(arm, **angles):
+    q = np.zeros(len(JOINTS))
+    for name, value in angles.items():
+        q[JOINTS.index(name)] = value
+    return (arm.site_path_mujoco(q[None], "wrist")[0], arm.site_path_mujoco(q[None], "hand")[0])
+
+
+@pytest.mark.parametrize("lean, flex, elbow, dev", [
+    (0.0, 0.0, 0.0, 0.0), (0.0, 1.57, 0.0, 0.0), (0.4, 0.8, 1.2, 0.3), (-0.2, 2.5, 2.0, -0.4),
+])
+def test_wrist_and_hand_sites_end_the_chain(spec_and_model, lean, flex, elbow, dev):
+    """In the sagittal plane the arm is a chain of known lengths: + sternum_flex leans the chest
+    forward, + shoulder_flex raises the arm forward, + elbow_flex and + wrist_dev bend forward."""
+    arm, _, _ = spec_and_model
+    wrist, hand = _sites(arm, sternum_flex=lean, shoulder_flex=flex, elbow_flex=elbow,
+                         wrist_dev=dev)
+    shoulder = STERNUM_AXIS + np.array([SHOULDER[2] * np.sin(lean), SHOULDER[1],
+                                        SHOULDER[2] * np.cos(lean)])
+    expected = shoulder + UPPER_ARM * _down(flex - lean) + FOREARM * _down(flex + elbow - lean)
+    assert wrist == pytest.approx(expected, abs=1e-9)
+    assert hand == pytest.approx(expected + HAND * _down(flex + elbow + dev - lean), abs=1e-9)
+
+
+def test_wrist_site_is_the_wrist_centre(spec_and_model):
+    """The wrist site moves with every joint above the wrist (the elbow bent, so that
+    shoulder_rot moves it too) and not with the wrist's own three joints; the hand site swings
+    about it at a constant distance."""
+    arm, _, _ = spec_and_model
+    lower = arm.lower.copy()
+    lower[JOINTS.index("elbow_flex")] = 0.5
+    wrist_joints = ("wrist_pron", "wrist_flex", "wrist_dev")
+    for q in np.random.default_rng(7).uniform(lower, arm.upper, size=(5, len(JOINTS))):
+        wrist, hand = _sites(arm, **dict(zip(JOINTS, q, strict=True)))
+        for k, name in enumerate(JOINTS):
+            moved = q.copy()
+            moved[k] = q[k] + 0.2 if q[k] + 0.2 <= arm.upper[k] else q[k] - 0.2
+            w, h = _sites(arm, **dict(zip(JOINTS, moved, strict=True)))
+            if name in wrist_joints:
+                assert w == pytest.approx(wrist, abs=1e-12), name
+            else:
+                assert np.linalg.norm(w - wrist) > 1e-3, name
+            assert np.linalg.norm(h - w) == pytest.approx(HAND, abs=1e-12)
+            if name in ("wrist_flex", "wrist_dev"):
+                assert np.linalg.norm(h - hand) > 1e-3, name
 
 
 def test_rest_pose_inside_ranges(spec_and_model):

@@ -117,9 +117,10 @@ DEFAULT_LIMITS = CheckLimits()
 class JointReport:
     """One joint's figures over the motion (SI units).
 
-    `peak_torque` and `torque_limit` are magnitudes at the worst instant `peak_torque_time`
-    (least headroom): the required mechanical torque and the derated band edge on its side at
-    that speed. Tracking figures are None when the simulation was skipped.
+    `peak_torque` is the largest |required mechanical torque| over the motion, at
+    `peak_torque_time`. `worst_torque` and `worst_torque_limit` are magnitudes at the instant of
+    least headroom `worst_torque_time`: the torque and the derated band edge on its side at that
+    speed. Tracking figures are None when the simulation was skipped.
     """
 
     name: str
@@ -129,9 +130,11 @@ class JointReport:
     min_limit_margin: float  # rad to the nearest joint limit (negative: outside the range)
     peak_velocity: float  # rad/s, |ω| max
     velocity_limit: float  # rad/s
-    peak_torque: float  # N·m
-    torque_limit: float  # N·m
+    peak_torque: float  # N·m, |τ| max
     peak_torque_time: float  # s
+    worst_torque: float  # N·m, |τ| at the least headroom
+    worst_torque_limit: float  # N·m, the band edge there
+    worst_torque_time: float  # s
     rms_torque: float  # N·m
     rms_limit: float  # N·m (continuous rating)
     tracking_rmse: float | None  # rad, simulated against the trajectory at the same instant
@@ -262,6 +265,7 @@ def check(
     edge = np.where(tau >= 0, profile.band_hi, -profile.band_lo)
     tau_excess = np.abs(tau) - edge
     worst = np.argmax(tau_excess, axis=0)
+    peak = np.argmax(np.abs(tau), axis=0)
     rms = np.sqrt(np.mean(tau**2, axis=0))
     continuous = np.array([s.continuous_torque for s in arm.servos])
 
@@ -297,9 +301,11 @@ def check(
             min_limit_margin=float(margin[:, j].min()),
             peak_velocity=float(speed[:, j].max()),
             velocity_limit=float(vlimit[j]),
-            peak_torque=float(abs(tau[worst[j], j])),
-            torque_limit=float(max(edge[worst[j], j], 0.0)),
-            peak_torque_time=float(times[worst[j]]),
+            peak_torque=float(abs(tau[peak[j], j])),
+            peak_torque_time=float(times[peak[j]]),
+            worst_torque=float(abs(tau[worst[j], j])),
+            worst_torque_limit=float(max(edge[worst[j], j], 0.0)),
+            worst_torque_time=float(times[worst[j]]),
             rms_torque=float(rms[j]),
             rms_limit=float(continuous[j]),
             tracking_rmse=None if tracking is None else float(tracking.rmse[j]),
@@ -327,10 +333,11 @@ def format_report(report: Report) -> str:
     """A readable table of the per-joint figures, then the violations grouped by kind and joint."""
     simulated = report.control_rate is not None
     head = (f"{'joint':<14}{'servo':<12}{'range used':>15}{'margin':>8}{'speed/limit':>13}"
-            f"{'torque/limit':>14}{'at':>7}{'rms/limit':>12}")
+            f"{'peak torque':>12}{'at':>6}{'worst torque/limit':>19}{'at':>6}{'rms/limit':>12}")
     if simulated:
         head += f"{'track rmse/max':>16}{'lag':>6}{'shape':>7}{'sat':>6}"
-    units = (f"{'':<26}{'rad':>15}{'rad':>8}{'rad/s':>13}{'N·m':>14}{'s':>7}{'N·m':>12}")
+    units = (f"{'':<26}{'rad':>15}{'rad':>8}{'rad/s':>13}{'N·m':>12}{'s':>6}{'N·m':>19}{'s':>6}"
+             f"{'N·m':>12}")
     if simulated:
         units += f"{'rad':>16}{'s':>6}{'rad':>7}{'':>6}"
     lines = [
@@ -344,7 +351,8 @@ def format_report(report: Report) -> str:
     for j in report.joints:
         row = (f"{j.name:<14}{j.servo:<12}{j.range_min:>7.2f}..{j.range_max:<6.2f}"
                f"{j.min_limit_margin:>8.2f}{j.peak_velocity:>7.2f}/{j.velocity_limit:<5.2f}"
-               f"{j.peak_torque:>8.2f}/{j.torque_limit:<5.2f}{j.peak_torque_time:>7.2f}"
+               f"{j.peak_torque:>12.2f}{j.peak_torque_time:>6.2f}"
+               f"{j.worst_torque:>12.2f}/{j.worst_torque_limit:<6.2f}{j.worst_torque_time:>6.2f}"
                f"{j.rms_torque:>6.2f}/{j.rms_limit:<5.2f}")
         if simulated:
             row += (f"{j.tracking_rmse:>9.3f}/{j.tracking_max:<6.3f}{j.tracking_lag:>6.3f}"
