@@ -8,7 +8,7 @@ from conftest import swing
 
 from styler.motion.keyframes import load_gesture
 from styler.style import anchors
-from styler.style.transform import learn, style
+from styler.style.transform import COMPONENTS, learn, style
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 REACH = {"shoulder_flex": 0.6, "elbow_flex": 0.5}
@@ -44,6 +44,29 @@ def test_an_anchored_key_keeps_its_pose_and_the_rest_still_changes(tmp_path, wid
     assert np.allclose(out_pinned.positions[during], pinned.positions[during], atol=1e-12)
     far = np.abs(pinned.times - 1.15) > 0.15 + anchors.WIDTH
     assert np.allclose(out_pinned.positions[far], out_free.positions[far])
+
+
+@pytest.fixture(scope="module")
+def lively():
+    """A transform every component acts on: faster, wider, leaning, lagging, jittery."""
+    neutral, fast = swing(KEYS), swing([0.8 * k for k in KEYS])
+    q = fast.positions[0] + 1.4 * (fast.positions - fast.positions[0])
+    q[:, 0] += 0.2
+    q += 0.03 * np.sin(2 * np.pi * 4 * fast.times)[:, None]
+    return learn(neutral, fast.replace(positions=q), name="lively")
+
+
+@pytest.mark.parametrize("components", [[c] for c in COMPONENTS] + [list(COMPONENTS)],
+                         ids=[*COMPONENTS, "all"])
+def test_the_anchored_pose_is_exact_after_every_component(tmp_path, lively, components):
+    """However the motion is re-timed (the paper's speed part too), shaped and textured, it
+    passes through the anchored key's pose exactly: the anchors are pinned after every component
+    but saturation (which leaves a pose inside the range alone)."""
+    pinned = gesture(tmp_path, True)
+    pose = pinned.positions[np.argmin(np.abs(pinned.times - 1.15))]  # the held anchored key
+    out = style(pinned, lively, components=components)
+    exact = np.abs(out.positions - pose).max(axis=1) <= 1e-12
+    assert exact.sum() >= 5  # the middle of the anchored hold
 
 
 def test_the_paper_method_ignores_anchors(tmp_path, wide):

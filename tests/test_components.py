@@ -9,9 +9,21 @@ from hypothesis import strategies as st
 
 from styler.motion.trajectory import Trajectory
 from styler.robot.arm import CATEGORY_INDEX, JOINTS, load_arm
-from styler.style.components import gating, holds, phase, posture, reach, saturation, texture
+from styler.style.components import (
+    REGISTRY,
+    gating,
+    holds,
+    phase,
+    pipeline,
+    posture,
+    reach,
+    saturation,
+    texture,
+)
+from styler.style.components.base import Component, Stage, numbers, weighted_sum
 from styler.style.periods import wrist_speed
-from styler.style.transform import LearnSettings, learn, style
+from styler.style.transform import COMPONENTS, LearnSettings, learn, style
+from styler.style.transform_file import read_transform, write_transform
 
 KEYS = [0.0, 0.8, 1.3, 1.8, 2.3, 3.2]
 ELBOW, STERNUM = JOINTS.index("elbow_flex"), JOINTS.index("sternum_flex")
@@ -40,7 +52,7 @@ def test_no_component_is_the_paper_method():
 
 def test_tempo_of_a_pure_slowdown_is_exact():
     t = learn(swing(KEYS), swing([1.5 * k for k in KEYS]), name="slow")
-    assert t.components.tempo == pytest.approx(1.5, rel=1e-6)  # both estimates agree here
+    assert t.components["tempo"].ratio == pytest.approx(1.5, rel=1e-6)  # both estimates agree
     other = keyed_motion([{}, {"shoulder_flex": 0.7}, {}], [0.0, 0.9, 2.0])
     out = only("tempo", other, t)
     assert out.duration == pytest.approx(1.5 * other.duration, rel=1e-6)
@@ -57,7 +69,7 @@ def test_tempo_from_periods_ignores_the_number_of_repetitions():
     twice = keyed_motion([{}, up, out, up, out, up, out, up, {}],
                          [0.0, 0.6, 1.1, 1.6, 2.1, 2.6, 3.1, 3.6, 4.2])
     ratios = {source: learn(neutral, twice, name="more",
-                            settings=LearnSettings(tempo_source=source)).components.tempo
+                            settings=LearnSettings(tempo_source=source)).components["tempo"].ratio
               for source in ("take", "periods", "both")}
     assert ratios["take"] == pytest.approx(twice.duration / neutral.duration)
     # 8 periods in 4.2 s against 4 in 2.2 s: the same strokes, only the rest moves are not doubled
@@ -71,7 +83,7 @@ def test_a_hold_is_timed_on_its_own():
     neutral = keyed_motion([{}, up, up, {}], [0.0, 1.0, 1.5, 2.5])
     emotional = keyed_motion([{}, up, up, {}], [0.0, 1.0, 2.0, 3.0])
     t = learn(neutral, emotional, name="lingering")
-    c = t.components
+    c = t.components["holds"]
     assert c.move_ratio == pytest.approx(1.0, abs=0.05)
     assert c.hold_ratio == pytest.approx(2.0, rel=0.15)
     out = only("holds", neutral, t, parts=())
@@ -84,8 +96,9 @@ def test_a_hold_is_timed_on_its_own():
 def test_posture_of_a_pure_offset_is_exact_and_ramped():
     motion = swing(KEYS)
     t = learn(motion, shifted(motion, STERNUM, 0.15), name="slump")
-    assert t.components.posture[STERNUM] == pytest.approx(0.15, abs=1e-9)
-    assert np.allclose(np.delete(t.components.posture, STERNUM), 0, atol=1e-9)
+    offset = t.components["posture"].offset
+    assert offset[STERNUM] == pytest.approx(0.15, abs=1e-9)
+    assert np.allclose(np.delete(offset, STERNUM), 0, atol=1e-9)
     out = only("posture", motion, t, parts=())
     delta = out.positions - motion.positions
     assert np.allclose(delta[[0, -1]], 0)  # starts and ends where it did
@@ -107,7 +120,7 @@ def test_phase_of_a_pure_lag_is_learned_and_applied():
         return Trajectory(times, q)
 
     t = learn(take(0.0), take(0.2), name="lagging")
-    assert t.components.phase["wrist"] == pytest.approx(0.2 / 4.0, abs=1 / 30 / 4 + 1e-9)
+    assert t.components["phase"].lag["wrist"] == pytest.approx(0.2 / 4.0, abs=1 / 30 / 4 + 1e-9)
     out = only("phase", take(0.0), t, parts=())
     wrist = CATEGORY_INDEX["wrist"][0]
     assert out.times[np.argmax(out.positions[:, wrist])] == pytest.approx(2.2, abs=0.05)
@@ -119,7 +132,7 @@ def test_reach_scales_the_whole_take_excursion():
     wide = motion.replace(positions=rest + 1.5 * (motion.positions - rest))
     t = learn(motion, wide, name="wide")
     for c in ("shoulder", "elbow", "wrist"):
-        assert t.components.reach[c] == pytest.approx(1.5, rel=1e-6)
+        assert t.components["reach"].ratio[c] == pytest.approx(1.5, rel=1e-6)
     out = only("reach", motion, t, parts=())
     assert np.allclose(out.positions, wide.positions, atol=1e-9)
 
@@ -164,7 +177,7 @@ def test_gating_scales_a_component_by_the_similarity():
     motion = swing(KEYS)
     t = learn(motion, shifted(motion, STERNUM, 0.15), name="slump")
     other = shifted(motion, ELBOW, 0.3)
-    gate = gating.gates(t.components.source, gating.describe(other.times, other.positions))
+    gate = gating.gates(t.components["gating"], gating.describe(other.times, other.positions))
     out = style(other, t, method="styler", components=["posture", "gating"], parts=())
     mid = len(out) // 2
     change = out.positions[mid, STERNUM] - other.positions[mid, STERNUM]
@@ -179,3 +192,50 @@ def test_module_helpers_agree_with_their_definitions():
     still = reach.spreads(motion.times, np.tile(motion.positions[0], (len(motion), 1)))
     assert max(still.values()) < 1e-12
     assert phase.lags(motion.times, motion.positions)["shoulder"] == 0.0
+
+
+def test_the_components_run_in_their_declared_order():
+    """Listed (and stored) in the registry's order; applied by stage, then rank."""
+    assert COMPONENTS == ("tempo", "holds", "posture", "reach", "phase", "texture", "gating",
+                          "saturation")
+    assert [c.name for c in pipeline(COMPONENTS)] == [
+        "gating", "reach", "posture", "phase", "holds", "tempo", "texture", "saturation"]
+
+
+class ElbowNudge(Component):
+    """A component written only against the interface: the elbow's mean offset, added."""
+
+    name = "nudge"
+    stage = Stage.SPATIAL
+    rank = 3
+
+    def learn(self, pair):
+        shift = pair.emotional.positions[:, ELBOW].mean() - pair.neutral.positions[:, ELBOW].mean()
+        return float(shift)
+
+    def apply(self, value, terms, at):
+        out = value.copy()
+        out[:, ELBOW] += weighted_sum((t.params for t in terms), (t.joints[ELBOW] for t in terms))
+        return out
+
+    def to_json(self, params):
+        return {"shift": round(params, 9)}
+
+    def from_json(self, doc, source):
+        return float(numbers(doc, ("shift",), source, self.field)[0])
+
+
+def test_a_new_component_is_one_class_and_its_registration(monkeypatch, tmp_path):
+    """Registered, it is learned, stored, read back, chosen by name and applied at its weight."""
+    monkeypatch.setitem(REGISTRY, "nudge", ElbowNudge())
+    motion = swing(KEYS)
+    t = learn(motion, shifted(motion, ELBOW, 0.1), name="nudged")
+    assert t.components["nudge"] == pytest.approx(0.1)
+    back = read_transform(write_transform(t, tmp_path / "nudged.json"))
+    assert back.components["nudge"] == pytest.approx(0.1)
+    for w in (1.0, 0.5):
+        out = style(motion, back, w, components=["nudge"], parts=())
+        assert out.metadata["styled"]["components"] == ["nudge"]
+        assert np.allclose(out.positions[:, ELBOW] - motion.positions[:, ELBOW], 0.1 * w)
+        assert np.array_equal(np.delete(out.positions, ELBOW, axis=1),
+                              np.delete(motion.positions, ELBOW, axis=1))

@@ -19,9 +19,10 @@ from styler.motion.files import (
     write_trajectory,
 )
 from styler.motion.trajectory import Trajectory
+from styler.resources import emotions_dir
 from styler.robot.arm import JOINTS
 from styler.style.transform import Provenance, Source, learn, style
-from styler.style.transform_file import read_transform, write_transform
+from styler.style.transform_file import read_transform, transform_to_dict, write_transform
 
 
 @settings(max_examples=25, deadline=None)
@@ -94,8 +95,11 @@ def test_transform_round_trip(tmp_path):
     assert back.amplitude_ratio == pytest.approx(t.amplitude_ratio)
     assert back.settings == t.settings
     c, b = t.components, back.components
-    assert b.tempo == pytest.approx(c.tempo) and b.reach == pytest.approx(c.reach)
-    assert np.allclose(b.posture, c.posture) and np.allclose(b.source.spread, c.source.spread)
+    assert b.keys() == c.keys()
+    assert b["tempo"].ratio == pytest.approx(c["tempo"].ratio) and b["tempo"].source == "both"
+    assert b["reach"].ratio == pytest.approx(c["reach"].ratio)
+    assert np.allclose(b["posture"].offset, c["posture"].offset)
+    assert np.allclose(b["gating"].spread, c["gating"].spread)
     motion = swing([0.0, 0.5, 1.0, 1.5, 2.0, 2.6])
     assert np.allclose(style(motion, back).positions, style(motion, t).positions, atol=1e-6)
     doc = json.loads((tmp_path / "slow.json").read_text())
@@ -114,6 +118,17 @@ def test_transform_round_trip(tmp_path):
     with pytest.raises(InputError, match="elbow") as e:
         read_transform(tmp_path / "bad.json")
     assert e.value.field == "amplitude.neutral"
+
+
+def test_shipped_components_read_and_write_back_unchanged():
+    """Every component's object (keys, fields, rounding, order) survives a read and a write."""
+    for path in sorted(emotions_dir().glob("*.json")):
+        if path.name == "recipes.json":
+            continue
+        doc = json.loads(path.read_text())
+        again = transform_to_dict(read_transform(path))
+        assert json.dumps(again["components"]) == json.dumps(doc["components"]), path.name
+        assert again["settings"] == doc["settings"], path.name
 
 
 def test_atomic_write_leaves_nothing_on_failure(tmp_path):

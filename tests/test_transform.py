@@ -106,15 +106,39 @@ def test_blend_of_halves_equals_the_whole(slowdown):
     assert np.allclose(whole.positions, halves.positions)
 
 
+@pytest.mark.parametrize(("method", "components", "ratio"), [
+    pytest.param("paper", None, lambda t: t.duration_ratio, id="speed-part"),
+    pytest.param("styler", ["tempo"], lambda t: t.components["tempo"].ratio, id="tempo"),
+])
+def test_a_blend_multiplies_its_terms_ratios(slowdown, speedup, method, components, ratio):
+    """slow@0.6+fast@0.4 lasts r_slow^0.6 · r_fast^0.4 as long: a weighted mean of the ratios
+    (0.6 r_slow + 0.4 r_fast) would be 7 % longer with these two."""
+    r_slow, r_fast = ratio(slowdown), ratio(speedup)
+    assert r_slow == pytest.approx(1.5, rel=0.02) and r_fast == pytest.approx(0.7, rel=0.02)
+    blend = parse_blend("slow@0.6+fast@0.4", {"slow": slowdown, "fast": speedup}.get)
+    motion = target_motion()
+    out = style(motion, blend, parts=("speed",), method=method, components=components)
+    assert out.duration == pytest.approx(motion.duration * r_slow**0.6 * r_fast**0.4, rel=1e-6)
+    assert out.duration != pytest.approx(motion.duration * (0.6 * r_slow + 0.4 * r_fast),
+                                         rel=0.05)
+
+
 def test_opposite_emotions_cancel(slowdown):
     fast = learn(swing([1.5 * t for t in KEYS]), swing(KEYS), name="fast")
     out = style(target_motion(), Blend(((slowdown, 1.0), (fast, 1.0))), parts=("speed",))
     assert out.duration == pytest.approx(target_motion().duration, rel=0.02)
 
 
-def test_parse_blend(slowdown):
-    b = parse_blend("slow@0.6+slow@0.4", lambda n: slowdown)
-    assert [w for _, w in b.terms] == [0.6, 0.4]
+@pytest.fixture(scope="module")
+def speedup():
+    """A pure uniform speed-up by 0.7, the opposite direction to `slowdown`."""
+    return learn(swing(KEYS), swing([0.7 * t for t in KEYS]), name="fast")
+
+
+def test_parse_blend(slowdown, speedup):
+    b = parse_blend("slow@0.6+fast@0.4", {"slow": slowdown, "fast": speedup}.get)
+    assert [(t.name, w) for t, w in b.terms] == [("slow", 0.6), ("fast", 0.4)]
+    assert b.name == "slow@0.6+fast@0.4"
     assert parse_blend("neutral", lambda n: None).is_identity
     for bad in ("slow@x", "slow@3", "slow@-1", "@0.5"):
         with pytest.raises(InputError):

@@ -38,7 +38,8 @@ RATIO_CAP = 20.0
 """Largest density ratio (and inverse) applied to one stretch of path."""
 
 TEMPO_CAP = 4.0
-"""Largest duration ratio T_E/T_N (and inverse) taken from a template pair."""
+"""Largest duration ratio T_E/T_N (and inverse) taken from a template pair; the components cap
+the time and speed ratios they learn with it too (tempo, holds, texture)."""
 
 MIN_PATH = 1e-4
 """Arc length (m) below which a period counts as still."""

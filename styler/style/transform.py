@@ -11,29 +11,30 @@ the identity and no intensity can produce a negative ratio. A blend multiplies i
 
 Methods. `method="paper"` is the faithful method: the two parts above and nothing else.
 `method="styler"` (the default) adds the components beyond the paper, each learned from the same
-pair (`Components`) and each switchable by name (`COMPONENTS`): tempo, holds, posture, reach,
-phase, texture, gating, saturation (one module each; see there). Ratios enter as powers of the
-weight, offsets and lags in proportion to it; gating multiplies each term's weight by the
-similarity of the new motion to the transform's source, per category. With no component the
-styler method is the paper method, bit for bit. With any, a gesture's anchors (poses where the
-hand meets the world, styler.style.anchors) are kept exactly.
+pair and each switchable by name (`COMPONENTS`): tempo, holds, posture, reach, phase, texture,
+gating, saturation (one module each behind one interface, styler.style.components). Ratios enter
+as powers of the weight, offsets and lags in proportion to it; gating multiplies each term's
+weight by the similarity of the new motion to the transform's source, per category. With no
+component the styler method is the paper method, bit for bit. With any, a gesture's anchors
+(poses where the hand meets the world, styler.style.anchors) are kept exactly.
 """
 
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 
 from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
-from styler.robot.arm import CATEGORIES, Arm, load_arm, per_joint
+from styler.robot.arm import CATEGORIES, Arm, load_arm
 from styler.style import amplitude, anchors, speed
 from styler.style.alignment import align, map_time
-from styler.style.components import gating, holds, phase, posture, reach, saturation, tempo, texture
+from styler.style.components import REGISTRY, pipeline, tempo
+from styler.style.components.base import GATES, Component, Pair, Stage, Styling, Term
 from styler.style.periods import (
     Segmentation,
     characteristic_time,
@@ -53,8 +54,9 @@ MAX_INTENSITY = 2.0
 PARTS = ("speed", "amplitude")
 """The parts of a transform that `style` can apply."""
 
-COMPONENTS = ("tempo", "holds", "posture", "reach", "phase", "texture", "gating", "saturation")
-"""The components beyond the paper that `style` can add (method "styler")."""
+COMPONENTS = tuple(REGISTRY)
+"""The components beyond the paper that `style` can add (method "styler"): tempo, holds, posture,
+reach, phase, texture, gating, saturation."""
 
 DEFAULT_COMPONENTS = ("tempo", "posture", "texture", "gating", "saturation")
 """The components method "styler" applies unless told otherwise, chosen by measurement on the
@@ -116,18 +118,9 @@ class Provenance:
     command: str = ""
 
 
-@dataclass(frozen=True, eq=False)
-class Components:
-    """What the components beyond the paper learned from a take pair (see each module)."""
-
-    tempo: float  # T_E/T_N (tempo.py)
-    move_ratio: float  # moving time M_E/M_N (holds.py)
-    hold_ratio: float  # held time H_E/H_N (holds.py)
-    posture: np.ndarray  # (9,) mean-pose offset E − N, rad (posture.py)
-    reach: dict[str, float]  # whole-take spread ratio E/N per category (reach.py)
-    phase: dict[str, float]  # change of lag behind the shoulder, share of duration (phase.py)
-    speed_ratio: float  # mean joint speed E/N (texture.py)
-    source: gating.Descriptor  # the neutral take's pose and spread per joint (gating.py)
+Components = Mapping[str, Any]
+"""What the components beyond the paper learned from a take pair: their params by name (see
+each module)."""
 
 
 def learn_components(neutral: Trajectory, emotional: Trajectory, speeds: tuple[np.ndarray, ...],
@@ -135,35 +128,15 @@ def learn_components(neutral: Trajectory, emotional: Trajectory, speeds: tuple[n
                      periods: tuple[int, int] = (1, 1)) -> Components:
     """The components' parameters from a pair; `speeds` are the takes' wrist speeds per frame,
     `periods` their numbers of basic periods."""
-    timing = [holds.timing(v, t.times) for v, t in zip(speeds, (neutral, emotional),
-                                                        strict=True)]
-    move, hold = holds.ratios(*timing)
-    if source == "matched":
-        ratio = tempo.matched_ratio(neutral, emotional, ~holds.held(speeds[0], neutral.times))
-    else:
-        ratio = tempo.ratio(neutral, emotional, periods, source)
-    lag_n, lag_e = (phase.lags(t.times, t.positions) for t in (neutral, emotional))
-    v_n, v_e = (texture.mean_speed(t.times, t.positions) for t in (neutral, emotional))
-    return Components(
-        tempo=ratio,
-        move_ratio=move,
-        hold_ratio=hold,
-        posture=posture.offset((neutral.times, neutral.positions),
-                               (emotional.times, emotional.positions)),
-        reach=reach.ratios(reach.spreads(neutral.times, neutral.positions),
-                           reach.spreads(emotional.times, emotional.positions)),
-        phase={c: lag_e[c] - lag_n[c] for c in CATEGORIES},
-        speed_ratio=float(np.clip(v_e / v_n, 1 / tempo.TEMPO_CAP, tempo.TEMPO_CAP))
-        if v_n > 0 else 1.0,
-        source=gating.describe(neutral.times, neutral.positions),
-    )
+    pair = Pair(neutral, emotional, (speeds[0], speeds[1]), periods, source)
+    return {name: c.learn(pair) for name, c in REGISTRY.items()}
 
 
 @dataclass(frozen=True, eq=False)
 class Transform:
     """An emotional transform: speed templates and per-category amplitudes of a take pair, and
-    the components beyond the paper (None for a transform read from a version-1 file: it can
-    only be applied with the paper method)."""
+    the components beyond the paper, by name (None for a transform read from a version-1
+    file: it can only be applied with the paper method)."""
 
     name: str
     speed_neutral: SpeedTemplate
@@ -315,19 +288,20 @@ def matched_period(neutral: Trajectory, emotional: Trajectory, bounds: np.ndarra
 
 
 def _components(method: str, components: Iterable[str] | None) -> tuple[str, ...]:
+    """The components to apply, checked, in the registry's order."""
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; use {' or '.join(METHODS)}",
                          field="method")
     if components is None:
         return DEFAULT_COMPONENTS if method == "styler" else ()
     chosen = tuple(components)
-    unknown = set(chosen) - set(COMPONENTS)
+    unknown = set(chosen) - set(REGISTRY)
     if unknown:
         raise InputError(f"unknown component {sorted(unknown)[0]!r}; use "
-                         f"{', '.join(COMPONENTS)}", field="components")
+                         f"{', '.join(REGISTRY)}", field="components")
     if method == "paper" and chosen:
         raise InputError("the paper method has no components", field="components")
-    return tuple(c for c in COMPONENTS if c in chosen)
+    return tuple(c for c in REGISTRY if c in chosen)
 
 
 def style(
@@ -380,27 +354,29 @@ def style(
     path = wrist_path(motion, arm, seg.smoothing)
     speed_profile = wrist_speed(motion, arm, seg.smoothing, path)
     bounds = segment(motion, arm, seg, path=path)
-    gates = _gates(motion, blend, "gating" in chosen)
-    tau_c = characteristic_time(speed_profile, motion.times)
+    steps = pipeline(chosen)
+    at = Styling(motion, bounds, speed_profile, characteristic_time(speed_profile, motion.times),
+                 arm, motion.times)
+    gates = _gates(steps, blend, at)
     positions = motion.positions
     if "amplitude" in parts:
         ratio = amplitude.blend_ratios([(_gated(t.amplitude_ratio, g), w)
                                         for (t, w), g in zip(blend.terms, gates, strict=True)])
         positions = amplitude.scale(motion.times, positions, bounds, ratio)
-    positions = _spatial(motion.times, positions, bounds, blend, gates, chosen)
-    shaped = motion.replace(positions=positions)
-    timed = "tempo" in chosen or "holds" in chosen
+    positions = _run(Stage.SPATIAL, positions, steps, blend, gates, at)
+    shaped = motion.replace(positions=np.clip(positions, -np.pi, np.pi))  # angles stay angles
+    timed = any(c.stage is Stage.TIMING for c in steps)
     if "speed" not in parts and not timed:
         out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
-        out = _finish(out, motion, motion.times, tau_c, blend, gates, chosen, arm)
+        out = _finish(out, motion.times, steps, blend, gates, at)
         return out.resample(rate) if rate else out
     terms = ([speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w * g["arm"])
               for (t, w), g in zip(blend.terms, gates, strict=True)] if "speed" in parts else [])
-    duration, gain = (1.0, _time_gain(motion.times, speed_profile, blend, gates, chosen)) \
-        if timed else (None, None)
+    duration, gain = (1.0, _run(Stage.TIMING, np.ones(len(motion) - 1), steps, blend, gates,
+                                at)) if timed else (None, None)
     out_times, source, new_times = speed.correspondence(
         motion.times, path, bounds, terms, speed_mode, rate or motion.rate,
-        smoothing=WARP_SMOOTHING * tau_c, duration=duration, gain=gain,
+        smoothing=WARP_SMOOTHING * at.tau_c, duration=duration, gain=gain,
     )
     t0 = float(motion.times[0])
     out = Trajectory(
@@ -409,16 +385,26 @@ def style(
         boundaries=_inner(t0 + new_times, bounds),
         metadata=meta,
     )
-    return _finish(out, motion, source, tau_c, blend, gates, chosen, arm)
+    return _finish(out, source, steps, blend, gates, at)
 
 
-def _gates(motion: Trajectory, blend: Blend, on: bool) -> list[dict[str, float]]:
+def _run(stage: Stage, value: np.ndarray, steps: list[Component], blend: Blend,
+         gates: list[dict[str, float]], at: Styling) -> np.ndarray:
+    """`value` after the stage's components among `steps`, in their order (unchanged, the same
+    object, when there is none)."""
+    for c in steps:
+        if c.stage is stage:
+            terms = [Term(t.components[c.name], w, g)
+                     for (t, w), g in zip(blend.terms, gates, strict=True)]
+            value = c.apply(value, terms, at)
+    return value
+
+
+def _gates(steps: list[Component], blend: Blend, at: Styling) -> list[dict[str, float]]:
     """Per term, the gate per category and for the whole arm (all 1 without gating)."""
-    ones = dict.fromkeys((*CATEGORIES, "arm"), 1.0)
-    if not on:
-        return [ones for _ in blend.terms]
-    here = gating.describe(motion.times, motion.positions)
-    return [gating.gates(t.components.source, here) for t, _ in blend.terms]
+    ones = [dict.fromkeys(GATES, 1.0) for _ in blend.terms]
+    value = _run(Stage.GATING, np.ones((len(blend.terms), len(GATES))), steps, blend, ones, at)
+    return [dict(zip(GATES, row, strict=True)) for row in value.tolist()]
 
 
 def _gated(ratio: dict[str, float], gate: dict[str, float]) -> dict[str, float]:
@@ -426,65 +412,16 @@ def _gated(ratio: dict[str, float], gate: dict[str, float]) -> dict[str, float]:
     return {c: float(r ** gate[c]) for c, r in ratio.items()}
 
 
-def _product(values: Iterable[float], weights: Iterable[float]) -> float:
-    """Π values^weights: how ratios of several terms (or intensities) combine."""
-    return float(np.exp(sum(w * np.log(v) for v, w in zip(values, weights, strict=True))))
-
-
-def _spatial(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray, blend: Blend,
-             gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
-    """Reach, posture and phase, in that order, on the input's time base."""
-    weights = [w * per_joint(g) for (_, w), g in zip(blend.terms, gates, strict=True)]
-    comps = [t.components for t, _ in blend.terms]
-    if "reach" in chosen:
-        log_gain = sum(wj * np.log(per_joint(c.reach)) for c, wj in zip(comps, weights,
-                                                                         strict=True))
-        positions = reach.scale(times, positions, np.exp(log_gain))
-    if "posture" in chosen:
-        shift = sum(wj * c.posture for c, wj in zip(comps, weights, strict=True))
-        positions = posture.apply(times, positions, shift, bounds)
-    if "phase" in chosen:
-        lag = sum(wj * per_joint(c.phase) for c, wj in zip(comps, weights, strict=True))
-        interp = Trajectory(times, positions).spline()
-        positions = phase.shift(times, positions, lag, interp)
-    return np.clip(positions, -np.pi, np.pi)  # as amplitude.scale: angles stay angles
-
-
-def _time_gain(times: np.ndarray, speed_profile: np.ndarray, blend: Blend,
-               gates: list[dict[str, float]], chosen: tuple[str, ...]) -> np.ndarray:
-    """Time stretch per frame interval from the tempo and hold-aware timing."""
-    weights = [w * g["arm"] for (_, w), g in zip(blend.terms, gates, strict=True)]
-    comps = [t.components for t, _ in blend.terms]
-    dt = np.diff(times)
-    if "holds" in chosen:
-        move = _product((c.move_ratio for c in comps), weights)
-        hold = _product((c.hold_ratio for c in comps), weights)
-        gain = holds.interval_gain(holds.held(speed_profile, times), move, hold)
-    else:
-        gain = np.ones_like(dt)
-    if "tempo" in chosen:
-        ratio = _product((c.tempo for c in comps), weights)
-        gain = gain * (ratio * dt.sum() / (gain * dt).sum())
-    return gain
-
-
-def _finish(out: Trajectory, motion: Trajectory, source: np.ndarray, tau_c: float,
-            blend: Blend, gates: list[dict[str, float]], chosen: tuple[str, ...],
-            arm: Arm) -> Trajectory:
-    """Speed texture, the gesture's anchors and saturation on the re-timed motion (`source`:
-    the input time each output frame reads from; `tau_c`: the input's characteristic time)."""
-    positions = out.positions
-    if "texture" in chosen:
-        ratio = _product((t.components.speed_ratio for t, _ in blend.terms),
-                         (w * g["arm"] for (_, w), g in zip(blend.terms, gates, strict=True)))
-        target = ratio * texture.mean_speed(motion.times, motion.positions)
-        sigma = tau_c * out.duration / motion.duration  # the input's τc, re-timed
-        positions, _ = texture.sharpen(out.times, positions, target, sigma)
-    anchored = anchors.spans(motion.metadata) if chosen else []
+def _finish(out: Trajectory, source: np.ndarray, steps: list[Component], blend: Blend,
+            gates: list[dict[str, float]], at: Styling) -> Trajectory:
+    """The finishing components, the gesture's anchors, then the limits, on the re-timed motion
+    (`source`: the input time each output frame reads from)."""
+    at = replace(at, times=out.times)
+    positions = _run(Stage.FINISH, out.positions, steps, blend, gates, at)
+    anchored = anchors.spans(at.motion.metadata) if steps else []
     if anchored:
-        positions = anchors.pin(positions, motion.at(source), source, anchored)
-    if "saturation" in chosen:
-        positions = saturation.limit(positions, arm.lower, arm.upper)
+        positions = anchors.pin(positions, at.motion.at(source), source, anchored)
+    positions = _run(Stage.LIMITS, positions, steps, blend, gates, at)
     return out if positions is out.positions else out.replace(positions=positions)
 
 

@@ -11,8 +11,8 @@ import numpy as np
 
 from styler.errors import InputError
 from styler.motion.files import read_document, required, write_atomic
-from styler.robot.arm import CATEGORIES, JOINTS
-from styler.style.components.gating import Descriptor
+from styler.robot.arm import CATEGORIES
+from styler.style.components import REGISTRY
 from styler.style.periods import Segmentation
 from styler.style.speed import SpeedTemplate
 from styler.style.transform import Components, LearnSettings, Provenance, Source, Transform
@@ -28,29 +28,16 @@ def _template_dict(t: SpeedTemplate) -> dict[str, Any]:
             "duration": round(t.duration, 9), "rho": [round(float(v), 6) for v in t.rho]}
 
 
-def _rounded(values: dict[str, float] | np.ndarray, names: tuple[str, ...] = JOINTS
-             ) -> dict[str, float]:
-    items = values.items() if isinstance(values, dict) else zip(names, values, strict=True)
-    return {k: round(float(v), 9) for k, v in items}
-
-
-def _components_dict(c: Components, source: str) -> dict[str, Any]:
-    return {
-        "tempo": {"ratio": round(c.tempo, 9), "source": source},
-        "holds": {"move_ratio": round(c.move_ratio, 9), "hold_ratio": round(c.hold_ratio, 9)},
-        "posture": _rounded(c.posture),
-        "reach": _rounded(c.reach),
-        "phase": _rounded(c.phase),
-        "texture": {"speed_ratio": round(c.speed_ratio, 9)},
-        "gating": {"mean": _rounded(c.source.mean), "spread": _rounded(c.source.spread)},
-    }
+def _components_dict(components: Components) -> dict[str, Any]:
+    """Each stored component's object, in the registry's order."""
+    return {name: c.to_json(components[name]) for name, c in REGISTRY.items() if c.stored}
 
 
 def transform_to_dict(t: Transform) -> dict[str, Any]:
     """The JSON document of a transform: templates, amplitudes, the components beyond the
     paper (when learned), settings and provenance."""
     seg = t.settings.segmentation
-    extra = ({"components": _components_dict(t.components, t.settings.tempo_source)}
+    extra = ({"components": _components_dict(t.components)}
              if t.components is not None else {})
     return {
         "format": TRANSFORM_FORMAT,
@@ -116,50 +103,12 @@ def _amplitudes(doc: Any, source: str, field: str) -> dict[str, float]:
     return out
 
 
-def _numbers(doc: Any, names: tuple[str, ...], source: str, field: str,
-             positive: bool = False) -> np.ndarray:
-    """Finite numbers for each name of a mapping (positive ones if asked)."""
-    if not isinstance(doc, dict):
-        raise InputError(f"must map {', '.join(names[:2])}, ... to numbers", source=source,
-                         field=field)
-    out = []
-    for k in names:
-        v = doc.get(k)
-        if not isinstance(v, int | float) or not np.isfinite(v) or (positive and v <= 0):
-            raise InputError(f"{k} must be a {'positive ' if positive else ''}number",
-                             source=source, field=field)
-        out.append(float(v))
-    return np.array(out)
-
-
 def _components(doc: Any, source: str) -> Components:
+    """Every component's params from the "components" object (each stored one is required)."""
     if not isinstance(doc, dict):
         raise InputError("must be an object", source=source, field="components")
-
-    def part(key: str) -> Any:
-        return required(doc, key, source)
-
-    def one(key: str, item: str) -> float:
-        return float(_numbers(part(key), (item,), source, f"components.{key}", True)[0])
-
-    cats = tuple(CATEGORIES)
-    gate = part("gating")
-    return Components(
-        tempo=one("tempo", "ratio"),
-        move_ratio=one("holds", "move_ratio"),
-        hold_ratio=one("holds", "hold_ratio"),
-        posture=_numbers(part("posture"), JOINTS, source, "components.posture"),
-        reach=dict(zip(cats, _numbers(part("reach"), cats, source, "components.reach", True),
-                       strict=True)),
-        phase=dict(zip(cats, _numbers(part("phase"), cats, source, "components.phase"),
-                       strict=True)),
-        speed_ratio=one("texture", "speed_ratio"),
-        source=Descriptor(
-            _numbers(gate.get("mean") if isinstance(gate, dict) else None, JOINTS, source,
-                     "components.gating.mean"),
-            _numbers(gate.get("spread") if isinstance(gate, dict) else None, JOINTS, source,
-                     "components.gating.spread")),
-    )
+    return {name: c.from_json(required(doc, name, source), source) if c.stored else None
+            for name, c in REGISTRY.items()}
 
 
 def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
@@ -167,10 +116,10 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
     sp, amp = required(doc, "speed", source), required(doc, "amplitude", source)
     settings_doc = doc.get("settings", {}).get("segmentation", {})
     comp_doc = doc.get("components")
+    components = _components(comp_doc, source) if comp_doc is not None else None
     try:
         seg = Segmentation(**settings_doc)
-        tempo_source = comp_doc.get("tempo", {}).get("source", "both") \
-            if isinstance(comp_doc, dict) and isinstance(comp_doc.get("tempo"), dict) else "both"
+        tempo_source = components["tempo"].source if components is not None else "both"
         settings = LearnSettings(seg, amp.get("source", "mean"),
                                  sp.get("template_period", "longest"), tempo_source)
     except TypeError as e:
@@ -193,7 +142,7 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
         provenance=Provenance(sources, prov.get("styler_version", ""),
                               prov.get("attribution", ""), prov.get("license", ""),
                               prov.get("command", "")),
-        components=_components(comp_doc, source) if comp_doc is not None else None,
+        components=components,
     )
 
 

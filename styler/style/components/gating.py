@@ -11,11 +11,23 @@ components use the gate of the whole arm (all nine joints).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from styler.robot.arm import CATEGORY_INDEX
+from styler.robot.arm import CATEGORY_INDEX, JOINTS
+from styler.style.components.base import (
+    GATES,
+    Component,
+    Pair,
+    Stage,
+    Styling,
+    Term,
+    numbers,
+    rounded,
+)
 
 GATE_SCALE = 0.3
 """rad: the pose/spread distance at which the gate has fallen by exp(−1) toward its floor."""
@@ -60,3 +72,31 @@ def gates(a: Descriptor, b: Descriptor, scale: float | None = None,
     return {k: float(floor + (1 - floor) * np.exp(-((d / scale) ** 2)))
             for k, d in distances(a, b).items()}
 
+
+class Gating(Component[Descriptor]):
+    """Scales every term's weight by the input's similarity to the term's source take; first,
+    since every other part reads the gates."""
+
+    name = "gating"
+    stage = Stage.GATING
+
+    def learn(self, pair: Pair) -> Descriptor:
+        """The neutral take's descriptor."""
+        return describe(pair.neutral.times, pair.neutral.positions)
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[Descriptor]],
+              at: Styling) -> np.ndarray:
+        """Each term's gates times its gates against the input."""
+        here = describe(at.motion.times, at.motion.positions)
+        found = [gates(t.params, here) for t in terms]
+        return value * np.array([[g[k] for k in GATES] for g in found])
+
+    def to_json(self, params: Descriptor) -> dict[str, Any]:
+        """{"mean", "spread"}, a number per joint each."""
+        return {"mean": rounded(params.mean), "spread": rounded(params.spread)}
+
+    def from_json(self, doc: Any, source: str) -> Descriptor:
+        """Both numbers per joint."""
+        part = doc if isinstance(doc, dict) else {}
+        return Descriptor(*(numbers(part.get(k), JOINTS, source, f"{self.field}.{k}")
+                            for k in ("mean", "spread")))

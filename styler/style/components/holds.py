@@ -8,11 +8,14 @@ and held time H_E/H_N (the moving ratio where either take holds for less than `H
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from styler.style.components.tempo import TEMPO_CAP
+from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
+from styler.style.speed import TEMPO_CAP
 
 HOLD_FRACTION = 0.1
 """Wrist speed, as a fraction of the take's 95th-percentile speed, below which it holds."""
@@ -60,3 +63,42 @@ def ratios(neutral: HoldTiming, emotional: HoldTiming) -> tuple[float, float]:
 def interval_gain(mask: np.ndarray, move: float, hold: float) -> np.ndarray:
     """Time stretch per frame interval: `hold` where both ends are held, else `move`."""
     return np.where(mask[:-1] & mask[1:], hold, move)
+
+
+@dataclass(frozen=True)
+class HoldsParams:
+    """Moving time M_E/M_N and held time H_E/H_N of a pair."""
+
+    move_ratio: float
+    hold_ratio: float
+
+
+class Holds(Component[HoldsParams]):
+    """Stretches held and moving intervals of the input by their own blended ratios."""
+
+    name = "holds"
+    stage = Stage.TIMING
+
+    def learn(self, pair: Pair) -> HoldsParams:
+        """Both ratios from the takes' wrist speeds."""
+        takes = (pair.neutral, pair.emotional)
+        return HoldsParams(*ratios(*(timing(v, t.times)
+                                     for v, t in zip(pair.speeds, takes, strict=True))))
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[HoldsParams]],
+              at: Styling) -> np.ndarray:
+        """The gain per interval times Π hold^w where the input holds, Π move^w elsewhere."""
+        weights = [t.arm for t in terms]
+        move = float(product((t.params.move_ratio for t in terms), weights))
+        hold = float(product((t.params.hold_ratio for t in terms), weights))
+        return value * interval_gain(held(at.speed, at.times), move, hold)
+
+    def to_json(self, params: HoldsParams) -> dict[str, Any]:
+        """{"move_ratio", "hold_ratio"}."""
+        return {"move_ratio": round(params.move_ratio, 9),
+                "hold_ratio": round(params.hold_ratio, 9)}
+
+    def from_json(self, doc: Any, source: str) -> HoldsParams:
+        """Both ratios, positive."""
+        return HoldsParams(*(read_ratio(doc, k, source, self.field)
+                             for k in ("move_ratio", "hold_ratio")))

@@ -8,9 +8,24 @@ delays each category's joints by that share of the new motion's duration (the sh
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 
-from styler.robot.arm import CATEGORY_INDEX
+from styler.motion.trajectory import Trajectory
+from styler.robot.arm import CATEGORIES, CATEGORY_INDEX, per_joint
+from styler.style.components.base import (
+    Component,
+    Pair,
+    Stage,
+    Styling,
+    Term,
+    by_category,
+    rounded,
+    weighted_sum,
+)
 
 REFERENCE = "shoulder"
 """The category every lag is measured against."""
@@ -52,3 +67,37 @@ def shift(times: np.ndarray, positions: np.ndarray, fraction: np.ndarray,
     for j in moved:
         out[:, j] = spline(t[:, j])[:, j]
     return out
+
+
+@dataclass(frozen=True)
+class PhaseParams:
+    """The change of each category's lag behind the shoulder, E − N, share of the duration."""
+
+    lag: dict[str, float]
+
+
+class Phase(Component[PhaseParams]):
+    """Delays each joint group by its blended lag change; the last spatial component."""
+
+    name = "phase"
+    stage = Stage.SPATIAL
+    rank = 2
+
+    def learn(self, pair: Pair) -> PhaseParams:
+        """The difference of the takes' lags."""
+        n, e = (lags(t.times, t.positions) for t in (pair.neutral, pair.emotional))
+        return PhaseParams({c: e[c] - n[c] for c in CATEGORIES})
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[PhaseParams]],
+              at: Styling) -> np.ndarray:
+        """Each joint delayed by Σ w·lag (w gated per joint), read from the motion's spline."""
+        lag = weighted_sum((per_joint(t.params.lag) for t in terms), (t.joints for t in terms))
+        return shift(at.times, value, lag, Trajectory(at.times, value).spline())
+
+    def to_json(self, params: PhaseParams) -> dict[str, Any]:
+        """A lag change per category."""
+        return rounded(params.lag)
+
+    def from_json(self, doc: Any, source: str) -> PhaseParams:
+        """A number per category."""
+        return PhaseParams(by_category(doc, source, self.field))

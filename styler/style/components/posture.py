@@ -10,7 +10,23 @@ between, where the offset is constant, every swing keeps its shape and amplitude
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
+
+from styler.robot.arm import JOINTS
+from styler.style.components.base import (
+    Component,
+    Pair,
+    Stage,
+    Styling,
+    Term,
+    numbers,
+    rounded,
+    weighted_sum,
+)
 
 RAMP = 0.2
 """Share of the duration over which the offset fades in (and, at the end, out)."""
@@ -42,7 +58,41 @@ def ramp(times: np.ndarray, bounds: np.ndarray | None = None) -> np.ndarray:
     return edge**3 * (10 - 15 * edge + 6 * edge**2)
 
 
-def apply(times: np.ndarray, positions: np.ndarray, shift: np.ndarray,
-          bounds: np.ndarray | None = None) -> np.ndarray:
+def ramped(times: np.ndarray, positions: np.ndarray, shift: np.ndarray,
+           bounds: np.ndarray | None = None) -> np.ndarray:
     """Positions with `shift` (9,) added, ramped in and out (see `ramp`)."""
     return positions + ramp(times, bounds)[:, None] * shift[None, :]
+
+
+@dataclass(frozen=True, eq=False)
+class PostureParams:
+    """The mean-pose offset E − N per joint (9,), rad."""
+
+    offset: np.ndarray
+
+
+class Posture(Component[PostureParams]):
+    """Adds the blended offset, ramped in and out; after reach, before phase."""
+
+    name = "posture"
+    stage = Stage.SPATIAL
+    rank = 1
+
+    def learn(self, pair: Pair) -> PostureParams:
+        """The offset of the takes' mean poses."""
+        n, e = pair.neutral, pair.emotional
+        return PostureParams(offset((n.times, n.positions), (e.times, e.positions)))
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[PostureParams]],
+              at: Styling) -> np.ndarray:
+        """Σ w·offset (w gated per joint), ramped over the first and last basic period."""
+        shift = weighted_sum((t.params.offset for t in terms), (t.joints for t in terms))
+        return ramped(at.times, value, shift, at.bounds)
+
+    def to_json(self, params: PostureParams) -> dict[str, Any]:
+        """A number per joint."""
+        return rounded(params.offset)
+
+    def from_json(self, doc: Any, source: str) -> PostureParams:
+        """A number per joint."""
+        return PostureParams(numbers(doc, JOINTS, source, self.field))

@@ -8,11 +8,23 @@ chord of the *whole take* (its rest-to-rest line) as an RMS over time and frames
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
+from styler.robot.arm import CATEGORIES, CATEGORY_INDEX, per_joint
+from styler.style.components.base import (
+    Component,
+    Pair,
+    Stage,
+    Styling,
+    Term,
+    by_category,
+    product,
+    rounded,
+)
 
 MIN_SPREAD = 1e-3
 """RMS excursion (rad) below which a category counts as still: its ratio is 1."""
@@ -45,3 +57,36 @@ def scale(times: np.ndarray, positions: np.ndarray, gain: np.ndarray) -> np.ndar
     """Positions with their excursion from the whole-take chord scaled per joint by `gain`."""
     line = chord(times, positions)
     return line + (positions - line) * gain[None, :]
+
+
+@dataclass(frozen=True)
+class ReachParams:
+    """The whole-take spread ratio E/N per category."""
+
+    ratio: dict[str, float]
+
+
+class Reach(Component[ReachParams]):
+    """Scales each joint's excursion from the whole-take chord; the first spatial component."""
+
+    name = "reach"
+    stage = Stage.SPATIAL
+
+    def learn(self, pair: Pair) -> ReachParams:
+        """The ratio of the takes' spreads."""
+        n, e = pair.neutral, pair.emotional
+        return ReachParams(ratios(spreads(n.times, n.positions), spreads(e.times, e.positions)))
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[ReachParams]],
+              at: Styling) -> np.ndarray:
+        """Excursions scaled by Π ratio^w per joint (w gated per joint)."""
+        gain = product((per_joint(t.params.ratio) for t in terms), (t.joints for t in terms))
+        return scale(at.times, value, gain)
+
+    def to_json(self, params: ReachParams) -> dict[str, Any]:
+        """A ratio per category."""
+        return rounded(params.ratio)
+
+    def from_json(self, doc: Any, source: str) -> ReachParams:
+        """A positive ratio per category."""
+        return ReachParams(by_category(doc, source, self.field, positive=True))

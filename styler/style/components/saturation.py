@@ -9,7 +9,11 @@ changes a joint that would otherwise come too close to a limit or leave its rang
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+
+from styler.style.components.base import Fixed, Stage, Styling, Term
 
 MARGIN = 0.02
 """rad kept clear of each limit (the physics check's default margin)."""
@@ -29,3 +33,14 @@ def limit(positions: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nda
     below = a - knee * np.tanh((a - positions) / knee)
     soft = np.where(positions > b, above, np.where(positions < a, below, positions))
     return np.where(outside[None, :], soft, positions)
+
+
+class Saturation(Fixed):
+    """Keeps the final motion inside the joint ranges; learns nothing, runs after the anchors."""
+
+    name = "saturation"
+    stage = Stage.LIMITS
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[None]], at: Styling) -> np.ndarray:
+        """`limit` within the arm's ranges."""
+        return limit(value, at.arm.lower, at.arm.upper)

@@ -14,15 +14,17 @@ phase of the action in the two takes. Estimates that use every period (`TempoSou
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 
 from styler.motion.trajectory import Trajectory
 from styler.style.alignment import align, map_time
-
-TEMPO_CAP = 4.0
-"""Largest time ratio (and inverse) learned from a pair."""
+from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
+from styler.style.components.holds import held
+from styler.style.speed import TEMPO_CAP  # the largest time ratio (and inverse) learned
 
 TempoSource = Literal["both", "take", "periods", "matched"]
 
@@ -56,3 +58,44 @@ def matched_ratio(neutral: Trajectory, emotional: Trajectory, moving: np.ndarray
     if not b - a > 0 or not span > 0:
         return take_ratio(neutral, emotional)
     return float(np.clip(span / (b - a), 1 / TEMPO_CAP, TEMPO_CAP))
+
+
+@dataclass(frozen=True)
+class TempoParams:
+    """T_E/T_N, and the estimate it was learned by (`TempoSource`)."""
+
+    ratio: float
+    source: TempoSource = "both"
+
+
+class Tempo(Component[TempoParams]):
+    """Stretches the motion's time to the blended tempo, keeping the shape of any time stretch
+    before it (holds): its rank puts it after them."""
+
+    name = "tempo"
+    stage = Stage.TIMING
+    rank = 1
+
+    def learn(self, pair: Pair) -> TempoParams:
+        """The ratio by the pair's tempo source (see the module)."""
+        if pair.tempo_source == "matched":
+            moving = ~held(pair.speeds[0], pair.neutral.times)
+            value = matched_ratio(pair.neutral, pair.emotional, moving)
+        else:
+            value = ratio(pair.neutral, pair.emotional, pair.periods, pair.tempo_source)
+        return TempoParams(value, pair.tempo_source)
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[TempoParams]],
+              at: Styling) -> np.ndarray:
+        """The gain per interval scaled so that the whole motion lasts Π ratio^w times longer."""
+        dt = np.diff(at.times)
+        total = float(product((t.params.ratio for t in terms), (t.arm for t in terms)))
+        return value * (total * dt.sum() / (value * dt).sum())
+
+    def to_json(self, params: TempoParams) -> dict[str, Any]:
+        """{"ratio", "source"}."""
+        return {"ratio": round(params.ratio, 9), "source": params.source}
+
+    def from_json(self, doc: Any, source: str) -> TempoParams:
+        """The source defaults to "both"; LearnSettings validates it."""
+        return TempoParams(read_ratio(doc, "ratio", source, self.field), doc.get("source", "both"))

@@ -9,8 +9,15 @@ closest to the target (a sharper, jerkier motion for G > 1, a smoother one for G
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+
+from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
+from styler.style.speed import TEMPO_CAP
 
 GAIN_CAP = 2.0
 """Largest detail gain (and inverse)."""
@@ -45,3 +52,40 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     fine = np.geomspace(coarse[max(k - 1, 0)], coarse[min(k + 1, COARSE - 1)], COARSE)
     gain = float(fine[best(fine)])
     return low + gain * detail, gain
+
+
+@dataclass(frozen=True)
+class TextureParams:
+    """Mean joint speed E/N."""
+
+    speed_ratio: float
+
+
+class Texture(Component[TextureParams]):
+    """Sharpens or smooths the re-timed motion toward the blended speed, before the anchors."""
+
+    name = "texture"
+    stage = Stage.FINISH
+
+    def learn(self, pair: Pair) -> TextureParams:
+        """The takes' mean joint speed ratio, within [1/TEMPO_CAP, TEMPO_CAP] (1 if N is still)."""
+        v_n, v_e = (mean_speed(t.times, t.positions) for t in (pair.neutral, pair.emotional))
+        return TextureParams(float(np.clip(v_e / v_n, 1 / TEMPO_CAP, TEMPO_CAP))
+                             if v_n > 0 else 1.0)
+
+    def apply(self, value: np.ndarray, terms: Sequence[Term[TextureParams]],
+              at: Styling) -> np.ndarray:
+        """Poses whose mean speed comes closest to Π ratio^w times the input's, the detail
+        split off at the input's τc re-timed."""
+        ratio = float(product((t.params.speed_ratio for t in terms), (t.arm for t in terms)))
+        target = ratio * mean_speed(at.motion.times, at.motion.positions)
+        sigma = at.tau_c * at.duration / at.motion.duration
+        return sharpen(at.times, value, target, sigma)[0]
+
+    def to_json(self, params: TextureParams) -> dict[str, Any]:
+        """{"speed_ratio"}."""
+        return {"speed_ratio": round(params.speed_ratio, 9)}
+
+    def from_json(self, doc: Any, source: str) -> TextureParams:
+        """A positive speed ratio."""
+        return TextureParams(read_ratio(doc, "speed_ratio", source, self.field))
