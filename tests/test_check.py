@@ -449,7 +449,9 @@ def _sternum_spring(arm, pose) -> float:
     return float(model.jnt_stiffness[j.id] * (q - model.qpos_spring[j.qposadr[0]]))
 
 
-def test_rms_torque_of_a_gravity_hold(arm):
+def test_heat_of_a_gravity_hold(arm):
+    """Holding a lean the sternum cannot sustain heats past its continuous rating: by default
+    the check assumes the pose was held before and is held on after (CheckLimits.heat_*)."""
     leaning = arm.rest_pose()
     leaning[[J["sternum_flex"], J["shoulder_flex"], J["elbow_flex"]]] = [0.6, 1.57, 1.0]
     upright = leaning.copy()
@@ -459,13 +461,29 @@ def test_rms_torque_of_a_gravity_hold(arm):
     assert 1.3 * continuous < hold < 0.8 * 0.8 * 10.6  # built to fail RMS, not peak
     assert abs(_sternum_gravity(arm, upright) - _sternum_spring(arm, upright)) < 0.9 * continuous
     bad = check(_hold(leaning), arm)
-    assert bad.kinds == {"rms_torque"}
-    (v,) = bad.violations
-    assert v.joint == "sternum_flex"
-    assert v.value == pytest.approx(hold, rel=0.01)
-    assert v.limit == pytest.approx(0.2 * 10.6)
+    assert bad.kinds == {"heat"}
+    assert {v.joint for v in bad.violations} == {"sternum_flex"}
+    for v in bad.violations:  # the equivalent continuous torque is the holding torque
+        assert v.value == pytest.approx(hold, rel=0.01)
+        assert v.limit == pytest.approx(0.2 * 10.6)
     assert bad.joint("sternum_flex").rms_torque == pytest.approx(hold, rel=0.01)
+    assert bad.joint("sternum_flex").heat == pytest.approx((hold / continuous) ** 2, rel=0.02)
     assert check(_hold(upright), arm).feasible
+
+
+def test_a_short_burst_from_cold_is_within_the_heat_budget(arm):
+    """The same lean for a few seconds after the arm rested unpowered heats it by little: heat
+    carries over time, it is not the RMS of one motion taken as a whole duty cycle."""
+    leaning = arm.rest_pose()
+    leaning[[J["sternum_flex"], J["shoulder_flex"], J["elbow_flex"]]] = [0.6, 1.57, 1.0]
+    cold = CheckLimits(heat_before="cold", heat_after="none", simulate=False)
+    brief = check(_hold(leaning), arm, limits=cold)
+    assert "heat" not in brief.kinds
+    h = brief.joint("sternum_flex")
+    rise = 1 - np.exp(-brief.duration / 60.0)  # first order from 0 toward (τ/τc)²
+    assert h.heat_end == pytest.approx((h.hold_torque / h.rms_limit) ** 2 * rise, rel=0.05)
+    warm = check(_hold(leaning), arm, limits=cold, heat_start=np.full(9, 0.99))
+    assert "heat" in warm.kinds  # the same seconds on servos that are already at their rating
 
 
 TABLE_REACH = {"sternum_flex": 0.5, "shoulder_flex": 0.7, "elbow_flex": 0.1}

@@ -164,7 +164,7 @@ def test_gravity_bound_rms_needs_a_lower_intensity(arm):
         return full.replace(positions=rest + intensity * (full.positions - rest))
 
     result = repair(full, style, arm=arm, limits=FAST, tolerance=TOL, max_slowdown=2.0)
-    assert "rms_torque" in result.original.kinds
+    assert "heat" in result.original.kinds
     assert result.feasible and 0.0 < result.intensity < 1.0
     assert check(result.trajectory, arm, limits=FAST).feasible
     more = style(result.intensity + 2 * TOL)

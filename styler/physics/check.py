@@ -18,7 +18,10 @@ within ±τs.
 Frictionloss: in mj_inverse it is a soft constraint whose inverse force depends on the solver's
 impedance rather than on the motion, so it is disabled there and added as Coulomb friction
 f·tanh(ω/0.01 rad/s): the motor pays it whenever the joint moves and gets no help from it at
-rest. RMS torque uses the same mechanical torque, since motor current (heat) follows it.
+rest. Heat uses the same mechanical torque, since motor current (heat) follows it: a first-order
+estimate that carries over from one motion to the next (styler.physics.heat). A one-shot check
+assumes what came before and after (`CheckLimits.heat_before`, `heat_after`): by default the
+servos held the first pose long enough to settle, and hold the last pose on afterwards.
 """
 
 from __future__ import annotations
@@ -34,16 +37,17 @@ from scipy.interpolate import make_smoothing_spline
 
 from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
+from styler.physics import heat
 from styler.physics.sim import simulate
 from styler.robot.arm import JOINTS, Arm, load_arm
 
 KINDS: tuple[str, ...] = (
-    "limit", "velocity", "torque", "rms_torque", "collision", "tracking", "hand_speed",
+    "limit", "velocity", "torque", "heat", "collision", "tracking", "hand_speed",
 )
 """Violation kinds; `hand_speed` only appears when `CheckLimits.hand_speed_limit` is set."""
 
 UNITS: dict[str, str] = {
-    "limit": "rad", "velocity": "rad/s", "torque": "N·m", "rms_torque": "N·m",
+    "limit": "rad", "velocity": "rad/s", "torque": "N·m", "heat": "N·m",
     "collision": "m", "tracking": "rad", "hand_speed": "m/s",
 }
 """SI unit of a violation's value and limit, by kind."""
@@ -83,6 +87,8 @@ class CheckLimits:
     control_rate: float = 100.0  # Hz, goal stream rate of the simulation
     simulate: bool = True  # run the forward simulation (tracking, saturation)
     smoothing_cutoff: float | None = None  # Hz, see above
+    heat_before: str = heat.HOLD  # "hold": the first pose was held to steady state; "cold"
+    heat_after: str = heat.HOLD  # "hold": the last pose is held on; "none": nothing assumed
 
     def __post_init__(self) -> None:
         positive = ("check_rate", "control_rate", "velocity_fraction", "derate",
@@ -91,6 +97,13 @@ class CheckLimits:
         optional = ("velocity_limit", "hand_speed_limit", "smoothing_cutoff")
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name in ("heat_before", "heat_after"):
+                allowed = (heat.HOLD, heat.COLD) if f.name == "heat_before" else (heat.HOLD,
+                                                                                  "none")
+                if value not in allowed:
+                    raise InputError(f"must be {' or '.join(allowed)}, got {value!r}",
+                                     field=f.name)
+                continue
             if f.name == "simulate":
                 if not isinstance(value, bool):
                     raise InputError(f"must be true or false, got {value!r}", field=f.name)
@@ -135,8 +148,11 @@ class JointReport:
     worst_torque: float  # N·m, |τ| at the least headroom
     worst_torque_limit: float  # N·m, the band edge there
     worst_torque_time: float  # s
-    rms_torque: float  # N·m
+    rms_torque: float  # N·m, over this motion alone
     rms_limit: float  # N·m (continuous rating)
+    heat: float  # peak heat over the motion, (τ/τc)² low-passed (styler.physics.heat): ≤ 1 ok
+    heat_end: float  # heat at the end
+    hold_torque: float  # N·m, |τ| to hold the last pose still
     tracking_rmse: float | None  # rad, simulated against the trajectory at the same instant
     tracking_max: float | None  # rad
     tracking_lag: float | None  # s, the constant lag that fits best
@@ -229,14 +245,17 @@ def required_torques(
 
 
 def check(
-    trajectory: Trajectory, arm: Arm | None = None, *, limits: CheckLimits = DEFAULT_LIMITS
+    trajectory: Trajectory, arm: Arm | None = None, *, limits: CheckLimits = DEFAULT_LIMITS,
+    heat_start: np.ndarray | None = None,
 ) -> Report:
     """Check a trajectory against the arm's joint limits, servos and collision shapes.
 
     On the spline sampled at `limits.check_rate`: joint limits less the margin, speed against
     the no-load speed fraction, required mechanical torque against the derated voltage-limited
-    band at that speed (see the module docstring), RMS torque over the whole motion against
-    the continuous rating, penetrations beyond the tolerance; then, unless
+    band at that speed (see the module docstring), the servos' heat against their continuous
+    rating (styler.physics.heat: from `heat_start`, per joint, or what `limits.heat_before`
+    assumes came before; and, with `limits.heat_after` "hold", holding the last pose on),
+    penetrations beyond the tolerance; then, unless
     `limits.simulate` is off, the simulated servos' tracking (see `CheckLimits`) and the
     collisions of the path they actually take. Never raises on an infeasible motion: every
     failing check becomes a `Violation`.
@@ -268,6 +287,10 @@ def check(
     peak = np.argmax(np.abs(tau), axis=0)
     rms = np.sqrt(np.mean(tau**2, axis=0))
     continuous = np.array([s.continuous_torque for s in arm.servos])
+    hold = _holding_torque(arm, q[-1])
+    start = (heat_start if heat_start is not None else
+             heat.initial(limits.heat_before, _holding_torque(arm, q[0]), continuous))
+    warm = heat.heat(times, tau, continuous, start)
 
     for j, name in enumerate(JOINTS):
         violations += _episodes("limit", name, times, period, excess[:, j] > 0, excess[:, j],
@@ -276,10 +299,12 @@ def check(
                                 speed[:, j], speed[:, j], np.full(len(times), vlimit[j]))
         violations += _episodes("torque", name, times, period, tau_excess[:, j] > 0,
                                 tau_excess[:, j], np.abs(tau[:, j]), np.maximum(edge[:, j], 0))
-        if rms[j] > continuous[j]:
-            violations.append(Violation("rms_torque", name, float(times[0]), float(rms[j]),
-                                        float(continuous[j]), trajectory.duration,
-                                        len(times), float(times[0])))
+        violations += _episodes("heat", name, times, period, warm[:, j] > 1.0, warm[:, j],
+                                continuous[j] * np.sqrt(warm[:, j]),
+                                np.full(len(times), continuous[j]))
+        if limits.heat_after == heat.HOLD and abs(hold[j]) > continuous[j]:
+            violations.append(Violation("heat", name, float(times[-1]), float(abs(hold[j])),
+                                        float(continuous[j]), 0.0, 1, float(times[-1])))
     for pair, (mask, depth) in contacts.items():
         violations += _episodes("collision", pair, times, period, mask, depth, depth,
                                 np.full(len(times), limits.collision_tolerance))
@@ -308,6 +333,9 @@ def check(
             worst_torque_time=float(times[worst[j]]),
             rms_torque=float(rms[j]),
             rms_limit=float(continuous[j]),
+            heat=float(warm[:, j].max()),
+            heat_end=float(warm[-1, j]),
+            hold_torque=float(abs(hold[j])),
             tracking_rmse=None if tracking is None else float(tracking.rmse[j]),
             tracking_max=None if tracking is None else float(tracking.max[j]),
             tracking_lag=None if tracking is None else float(tracking.lag[j]),
@@ -333,11 +361,11 @@ def format_report(report: Report) -> str:
     """A readable table of the per-joint figures, then the violations grouped by kind and joint."""
     simulated = report.control_rate is not None
     head = (f"{'joint':<14}{'servo':<12}{'range used':>15}{'margin':>8}{'speed/limit':>13}"
-            f"{'peak torque':>12}{'at':>6}{'worst torque/limit':>19}{'at':>6}{'rms/limit':>12}")
+            f"{'peak torque':>12}{'at':>6}{'worst torque/limit':>19}{'at':>6}{'heat':>7}")
     if simulated:
         head += f"{'track rmse/max':>16}{'lag':>6}{'shape':>7}{'sat':>6}"
     units = (f"{'':<26}{'rad':>15}{'rad':>8}{'rad/s':>13}{'N·m':>12}{'s':>6}{'N·m':>19}{'s':>6}"
-             f"{'N·m':>12}")
+             f"{'%':>7}")
     if simulated:
         units += f"{'rad':>16}{'s':>6}{'rad':>7}{'':>6}"
     lines = [
@@ -353,7 +381,7 @@ def format_report(report: Report) -> str:
                f"{j.min_limit_margin:>8.2f}{j.peak_velocity:>7.2f}/{j.velocity_limit:<5.2f}"
                f"{j.peak_torque:>12.2f}{j.peak_torque_time:>6.2f}"
                f"{j.worst_torque:>12.2f}/{j.worst_torque_limit:<6.2f}{j.worst_torque_time:>6.2f}"
-               f"{j.rms_torque:>6.2f}/{j.rms_limit:<5.2f}")
+               f"{100 * j.heat:>7.0f}")
         if simulated:
             row += (f"{j.tracking_rmse:>9.3f}/{j.tracking_max:<6.3f}{j.tracking_lag:>6.3f}"
                     f"{j.tracking_shape:>7.3f}{j.saturation:>6.0%}")
@@ -435,6 +463,12 @@ def _profile(arm: Arm, times, q, qd, qdd, derate: float) -> TorqueProfile:
     for j, servo in enumerate(arm.servos):
         lo[:, j], hi[:, j] = servo.torque_band(qd[:, j], derate)
     return TorqueProfile(times, q, qd, qdd, torque, lo, hi)
+
+
+def _holding_torque(arm: Arm, pose: np.ndarray) -> np.ndarray:
+    """Torque (9,) each joint needs to hold `pose` still: gravity less the springs."""
+    return _profile(arm, np.zeros(1), pose[None], np.zeros((1, len(pose))),
+                    np.zeros((1, len(pose))), 1.0).torque[0]
 
 
 def _contacts_and_hand(arm: Arm, q: np.ndarray, tolerance: float):
