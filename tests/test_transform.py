@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from styler.errors import InputError
-from styler.robot.arm import CATEGORIES
+from styler.robot.arm import CATEGORIES, JOINTS
 from styler.style import amplitude
 from styler.style.periods import segment
 from styler.style.transform import (
@@ -173,3 +173,24 @@ def test_styled_motion_is_continuous_and_monotone_in_time(slowdown):
     step = np.abs(np.diff(out.positions, axis=0)).max()
     assert step < 0.05  # no jumps at period boundaries
     assert set(CATEGORIES) == set(slowdown.amplitude_ratio)
+
+
+def test_markers_follow_their_moment_into_styled_time():
+    """A knock's contact markers are the elbow's turning points; styled slower or faster, each
+    marker still falls on the styled elbow's turning point (and repair's slow-down keeps it)."""
+    from styler.library import Library
+    from styler.library.repair import slowed
+
+    lib = Library()
+    neutral = lib.gesture("knock")
+    elbow = JOINTS.index("elbow_flex")
+    for emotion in ("sad", "angry"):
+        styled = lib.style("knock", emotion)
+        for motion in (styled, slowed(styled, 1.7)):
+            marks = [t for name, t in motion.metadata["markers"] if name == "contact"]
+            assert len(marks) == 3
+            assert marks != [t for _, t in neutral.metadata["markers"]]
+            q = motion.positions[:, elbow]
+            turning = motion.times[1:-1][(q[1:-1] < q[:-2]) & (q[1:-1] <= q[2:])]
+            for t in marks:
+                assert np.min(np.abs(turning - t)) <= 0.03  # s: well within speech sync

@@ -379,6 +379,9 @@ def style(
         smoothing=WARP_SMOOTHING * at.tau_c, duration=duration, gain=gain,
     )
     t0 = float(motion.times[0])
+    if meta.get("markers"):  # a marker keeps its moment of the gesture, in styled time
+        meta["markers"] = [[name, float(np.interp(t, source, t0 + out_times))]
+                           for name, t in meta["markers"]]
     out = Trajectory(
         times=t0 + out_times,
         positions=shaped.at(source),
