@@ -138,3 +138,31 @@ def test_list_json_is_machine_readable(capsys):
     code, out, _ = run(["list", "--json"], capsys)
     doc = json.loads(out)
     assert code == 0 and "neutral" in doc["emotions"]
+
+
+def test_learn_warns_about_a_suspicious_pair_and_still_writes_it(takes, capsys):
+    tmp, neutral, slow, _ = takes
+    sad = write_trajectory(read_trajectory(slow), tmp / "wave_sad.csv")  # swapped: the slow
+    normal = write_trajectory(read_trajectory(neutral), tmp / "wave_normal.csv")  # one is sad
+    code, out, err = run(["learn", sad, normal, "-o", tmp / "sad.json"], capsys)
+    assert code == 0 and (tmp / "sad.json").exists() and "duration ratio 0.71" in out
+    lines = err.splitlines()
+    assert len(lines) == 2 and all(w.startswith("styler: warning: ") for w in lines), err
+    assert "file name says neutral (wave_normal.csv)" in lines[0]
+    assert "the 'emotional' take is 1.4× faster than the 'neutral' one" in lines[1]
+    code, _, err = run(["learn", normal, sad, "-o", tmp / "sad.json"], capsys)
+    assert code == 0 and err == ""
+
+
+def test_learn_from_a_left_hand_capture_says_use_side_left(tmp_path, capsys):
+    from conftest import mocap_dir
+
+    data = mocap_dir()
+    pair = [next(data.rglob(f"dataset-2_raise-up-left-hand_{s}_001.bvh"))
+            for s in ("normal", "elderly")]
+    code, _, err = run(["learn", *pair, "-o", tmp_path / "elderly.json"], capsys)
+    assert code == 0 and err.startswith("styler: warning: the right arm barely moves")
+    assert err.endswith("use --side left\n") and err.count("\n") == 1
+    code, _, err = run(["learn", *pair, "-o", tmp_path / "elderly.json", "--side", "left"],
+                       capsys)
+    assert code == 0 and err == ""

@@ -7,14 +7,17 @@ Ctrl-C (the servos were put in the safe state first), 143 after SIGTERM.
 
 from __future__ import annotations
 
+import os
+import stat
 import sys
 import time
+from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
 from hw.bus import BusError
-from hw.config import MAX_ID, load_config
+from hw.config import BAUD_RATES, MAX_ID, load_config
 from hw.stream import Progress, Refused, StreamResult
 from styler.errors import InputError
 from styler.library.prepare import Prepared
@@ -65,15 +68,20 @@ def format_result(result: StreamResult) -> str:
 
 
 class _ProgressLine:
-    """Prints progress with a carriage return on a terminal, throttled; nothing elsewhere."""
+    """Prints `header` at the first cycle (the bus is open and set up by then), then progress
+    with a carriage return on a terminal, throttled; nothing more elsewhere."""
 
-    def __init__(self, out: TextIO):
+    def __init__(self, out: TextIO, header: str = ""):
         self.out = out
+        self.header = header
         self.tty = out.isatty()
         self.last = 0.0
         self.width = 0
 
     def __call__(self, p: Progress) -> None:
+        if self.header:
+            print(self.header, file=self.out, flush=True)
+            self.header = ""
         now = time.monotonic()
         if not self.tty or now - self.last < PROGRESS_INTERVAL:
             return
@@ -87,6 +95,33 @@ class _ProgressLine:
         if self.tty and self.width:
             self.out.write("\r" + " " * self.width + "\r")
             self.out.flush()
+
+
+def check_hw_options(port: str | None, baud: int | None = None, config: str | None = None,
+                     log: str | None = None) -> str:
+    """Check the options of `play --hw` before any work: the configuration loads and is valid,
+    the port exists and may be opened, the baud rate and the log's folder; returns the port."""
+    arm = load_config(config)
+    if baud is not None and baud not in BAUD_RATES:
+        raise InputError(f"{baud} is not one of {', '.join(map(str, BAUD_RATES))}",
+                         source="--baud")
+    path = port or arm.bus.port
+    where = path if port else f"{path} (the [bus] port of {config or 'hw/arm9.toml'})"
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as e:
+        why = (e.strerror or str(e)).lower()
+        raise InputError(f"cannot open the serial port: {why} (is the adapter plugged in? "
+                         "`styler fake-bus` makes a port to rehearse on)", source=where) from None
+    if not stat.S_ISCHR(mode):
+        raise InputError("cannot open the serial port: not a serial device", source=where)
+    if not os.access(path, os.R_OK | os.W_OK):
+        raise InputError("cannot open the serial port: permission denied (on Linux, add "
+                         "yourself to the dialout group)", source=where)
+    if log is not None and not Path(log).parent.is_dir():
+        raise InputError(f"folder {Path(log).parent} does not exist", source="--log",
+                         field=log)
+    return path
 
 
 def run_play(prepared: Prepared, *, port: str | None, baud: int | None = None, rate: float = 100.0,
@@ -108,9 +143,9 @@ def run_play(prepared: Prepared, *, port: str | None, baud: int | None = None, r
         return 1
     motion = prepared.playable
     name = motion.metadata.get("name") or "gesture"
-    print(f"{prepared.emotion} {name}: {motion.duration:.2f} s, checked feasible; streaming at "
-          f"{rate:g} Hz to {port or load_config(config).bus.port}", file=out, flush=True)
-    line = _ProgressLine(out)
+    header = (f"{prepared.emotion} {name}: {motion.duration:.2f} s, checked feasible; "
+              f"streaming at {rate:g} Hz to {port or load_config(config).bus.port}")
+    line = _ProgressLine(out, header)
     try:
         result = play(prepared, "hw", port=port, baud=baud, rate=rate, config_path=config, log=log,
                          end=end, torque_off_at_end=torque_off_at_end, progress=line)

@@ -8,7 +8,7 @@ committed matrix, written by `styler matrix -o docs/library.md`.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from styler.library.catalog import Library
@@ -63,17 +63,20 @@ def _cell(args: tuple[str, str, float, Library]) -> Cell:
 
 def matrix(library: Library | None = None, intensities: Sequence[float] = INTENSITIES, *,
            workers: int = 2, progress: Callable[[int, int], None] | None = None) -> list[Cell]:
-    """Every built-in gesture × emotion (not neutral) × intensity, in a fixed order."""
+    """Every built-in gesture × emotion (not neutral) × intensity, in a fixed order.
+
+    `progress(done, total)` is called as each cell finishes, in whatever order they do."""
     library = library or Library()
     jobs = [(g, e, i, library) for g in library.gesture_names()
             for e in library.emotion_names()[1:] for i in intensities]
-    cells: list[Cell] = []
+    cells: list[Cell | None] = [None] * len(jobs)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        for c in pool.map(_cell, jobs, chunksize=4):
-            cells.append(c)
+        futures = {pool.submit(_cell, job): k for k, job in enumerate(jobs)}
+        for done, future in enumerate(as_completed(futures), 1):
+            cells[futures[future]] = future.result()
             if progress:
-                progress(len(cells), len(jobs))
-    return cells
+                progress(done, len(jobs))
+    return cells  # type: ignore[return-value]  # every slot is filled
 
 
 def acceptable(c: Cell) -> bool:

@@ -120,20 +120,11 @@ def record(
     arm = arm or load_arm()
     path = Path(path)
     kind = path.suffix.lower()
-    if kind not in FORMATS:
-        raise InputError(
-            f"cannot write {path.suffix or 'files without an extension'}; use one of "
-            f"{', '.join(FORMATS)}",
-            source=str(path),
-        )
-    if not path.parent.is_dir():
-        raise InputError(f"folder {path.parent} does not exist", source=str(path))
+    check_output(path, fps)
     shot = _shot(arm, qpos_frames, times, ghost, ghost_times, fps, size, camera)
     if kind == ".mp4" and (shot.width % 2 or shot.height % 2):
         raise InputError(f"{shot.width}x{shot.height}: MP4 (H.264) needs an even width and "
                          "height", field="size")
-    if kind == ".gif" and fps > MAX_GIF_FPS:
-        raise InputError(f"{fps:g} is too fast for a GIF (at most {MAX_GIF_FPS:g})", field="fps")
 
     tmp = path.with_name(f".{path.stem}.{os.getpid()}-{secrets.token_hex(4)}{kind}")
     os.close(os.open(tmp, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))  # mode from the umask
@@ -150,6 +141,30 @@ def record(
         tmp.unlink(missing_ok=True)
         raise
     return RecordResult(path=path, frames=len(shot.times), fps=float(fps))
+
+
+def check_output(path: str | Path, fps: float = 30.0) -> None:
+    """Raise InputError unless `record` can write `path` at `fps`: its extension, its folder,
+    the frame rate (checked before anything is simulated or drawn)."""
+    path = Path(path)
+    kind = path.suffix.lower()
+    if kind not in FORMATS:
+        raise InputError(
+            f"cannot write {path.suffix or 'files without an extension'}; use one of "
+            f"{', '.join(FORMATS)}",
+            source=str(path),
+        )
+    if not path.parent.is_dir():
+        raise InputError(f"folder {path.parent} does not exist", source=str(path))
+    _check_fps(fps)
+    if kind == ".gif" and fps > MAX_GIF_FPS:
+        raise InputError(f"{fps:g} is too fast for a GIF (at most {MAX_GIF_FPS:g})", field="fps")
+
+
+def check_backend() -> None:
+    """Raise InputError saying what to install or set when offscreen rendering cannot start
+    (MUJOCO_GL's OpenGL backend, or EGL when headless)."""
+    _gl_context(16, 16).free()
 
 
 def view(
@@ -244,9 +259,7 @@ def _shot(arm: Arm, positions: np.ndarray, times: np.ndarray, ghost: np.ndarray 
     neutral = None
     if ghost is not None:
         neutral = _motion(ghost, times if ghost_times is None else ghost_times, "ghost")
-    if not (np.isfinite(fps) and fps > 0):
-        raise InputError(f"must be a positive number of frames per second, got {fps}",
-                         field="fps")
+    _check_fps(fps)
     width, height = _size(arm.model, size)
     at = motion.times[0] + np.arange(int(np.floor(motion.duration * fps + 1e-9)) + 1) / fps
     return _Shot(
@@ -257,6 +270,12 @@ def _shot(arm: Arm, positions: np.ndarray, times: np.ndarray, ghost: np.ndarray 
         height=height,
         camera=_camera(arm.model, camera),
     )
+
+
+def _check_fps(fps: float) -> None:
+    if not (np.isfinite(fps) and fps > 0):
+        raise InputError(f"must be a positive number of frames per second, got {fps:g}",
+                         field="fps")
 
 
 def _draw(arm: Arm, shot: _Shot, caption: bool) -> Iterator[np.ndarray]:
@@ -419,6 +438,8 @@ def _gl_context(width: int, height: int) -> Any:
         os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     ):
         backend = "egl"
+    hook = sys.unraisablehook
+    sys.unraisablehook = _ignore  # a half-made context's __del__ fails too: not news
     try:
         if backend == "egl":
             from mujoco.egl import GLContext
@@ -427,11 +448,39 @@ def _gl_context(width: int, height: int) -> Any:
         else:
             GLContext = mujoco.GLContext
         return GLContext(width, height)
-    except Exception as exc:
-        raise RuntimeError(
-            f"cannot create an OpenGL context for rendering (MUJOCO_GL={backend or 'unset'}): "
-            f"{exc}; without a working display, set MUJOCO_GL=egl"
-        ) from exc
+    except Exception as exc:  # leaving this block frees the half-made context, hook in place
+        problem = _backend_problem(backend, exc)
+    finally:
+        sys.unraisablehook = hook
+    chosen = os.environ.get("MUJOCO_GL", "").strip()
+    raise InputError(problem, source=f"MUJOCO_GL={chosen}" if chosen else
+                     f"rendering ({backend or 'default OpenGL'}, MUJOCO_GL unset)")
+
+
+INSTALL = {
+    "osmesa": ("OSMesa", "apt-get install libosmesa6", "egl"),
+    "egl": ("EGL", "apt-get install libegl1 libgl1-mesa-dri", "osmesa"),
+}
+"""Per headless backend: its library, how to install it (Debian/Ubuntu), the alternative."""
+
+
+def _backend_problem(backend: str, exc: Exception) -> str:
+    """One line: why the OpenGL context failed and what to install or set instead."""
+    if isinstance(exc, ImportError) and "PYOPENGL_PLATFORM" in str(exc):
+        return (f"PYOPENGL_PLATFORM={os.environ.get('PYOPENGL_PLATFORM')} selects another "
+                "OpenGL platform; unset PYOPENGL_PLATFORM")
+    if backend not in INSTALL:
+        return (f"cannot create an OpenGL context ({exc}); without a working display, use "
+                "MUJOCO_GL=egl")
+    library, install, other = INSTALL[backend]
+    # PyOpenGL raises NullFunctionError when the library itself is missing
+    if type(exc).__name__ == "NullFunctionError" or isinstance(exc, ImportError | OSError):
+        return f"{library} is not installed: {install} (Debian/Ubuntu), or use MUJOCO_GL={other}"
+    return f"cannot create an {library} context ({exc}); {install}, or use MUJOCO_GL={other}"
+
+
+def _ignore(_: object) -> None:
+    return None
 
 
 def _motion(positions: np.ndarray, times: np.ndarray, what: str) -> Trajectory:

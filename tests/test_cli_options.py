@@ -1,0 +1,301 @@
+"""Options are checked before any work; what `build-emotions` writes where; the progress bars;
+the renderer's missing libraries named in one line."""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+import select
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import pytest
+from conftest import keyed_motion
+
+import styler.library.emotions as emotions
+from styler.cli import hardware, main
+from styler.errors import InputError
+from styler.library import feasibility
+from styler.motion.files import write_trajectory
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def run(argv, capsys):
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:  # argparse usage errors
+        code = e.code
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture()
+def no_work(monkeypatch):
+    """Styling, checking, simulating, reading takes and running the matrix or the evaluation
+    all fail the test: a bad option must be refused before any of them."""
+    def work(*args, **kwargs):
+        raise AssertionError("work started before the options were checked")
+
+    import styler.library.evaluate
+    import styler.library.prepare
+    import styler.motion.files
+    import styler.physics.sim
+
+    monkeypatch.setattr(styler.library.prepare, "prepare", work)
+    monkeypatch.setattr(styler.physics.sim, "simulate", work)
+    monkeypatch.setattr(styler.motion.files, "read_trajectory", work)
+    monkeypatch.setattr(feasibility, "matrix", work)
+    monkeypatch.setattr(styler.library.evaluate, "run", work)
+
+
+@pytest.fixture()
+def serial_port():
+    """A path that exists and opens like a serial port: a pseudo-terminal."""
+    master, slave = os.openpty()
+    yield os.ttyname(slave)
+    os.close(master)
+    os.close(slave)
+
+
+def bad_options(tmp: Path, port: str):
+    return [
+        (["play", "angry", "knock", "--sim", "--record", tmp / "x.avi"], "--record", "x.avi"),
+        (["play", "angry", "knock", "--sim", "--record", tmp / "no" / "x.gif"], "--record",
+         "does not exist"),
+        (["play", "angry", "knock", "--sim", "--record", tmp / "x.gif", "--fps", "0"], "--fps",
+         "positive"),
+        (["play", "angry", "knock", "--sim", "--record", tmp / "x.gif", "--fps", "80"], "--fps",
+         "GIF"),
+        (["play", "angry", "knock", "--sim", "--fps", "10"], "--fps", "only with --record"),
+        (["play", "angry", "knock", "--sim", "--ghost"], "--ghost", "only with"),
+        (["play", "angry", "knock", "--sim", "--control-rate", "-5"], "--control-rate",
+         "positive"),
+        (["play", "angry", "knock", "--sim", "--port", port], "--port", "only with --hw"),
+        (["play", "angry", "knock", "--hw", "--port", port, "--record", tmp / "x.gif"],
+         "--record", "only with --sim"),
+        (["play", "angry", "knock", "--hw", "--port", port, "--view"], "--view",
+         "only with --sim"),
+        (["play", "angry", "knock", "--hw", "--port", tmp / "ttyNONE"], "ttyNONE",
+         "cannot open the serial port"),
+        (["play", "angry", "knock", "--hw", "--port", tmp], str(tmp), "not a serial device"),
+        (["play", "angry", "knock", "--hw", "--port", port, "--config", tmp / "none.toml"],
+         "none.toml", "cannot read"),
+        (["play", "angry", "knock", "--hw", "--port", port, "--baud", "12345"], "--baud",
+         "12345"),
+        (["play", "angry", "knock", "--hw", "--port", port, "--log", tmp / "no" / "run.jsonl"],
+         "--log", "does not exist"),
+        (["check", "angry", "knock", "--derate", "0"], "--derate", "positive"),
+        (["check", "angry", "knock", "--velocity-limit", "-1"], "--velocity-limit", "positive"),
+        (["learn", "n.csv", "e.csv", "-o", tmp / "t.txt"], "-o", "t.txt"),
+        (["apply", "angry", "knock", "-o", tmp / "no" / "o.csv"], "-o", "does not exist"),
+        (["apply", "angry", "knock", "-o", tmp / "o.csv", "--rate", "0"], "--rate",
+         "positive"),
+        (["plot", "angry", "knock", "-o", tmp / "p.png", "--joints", "knee"], "--joints",
+         "knee"),
+        (["matrix", "-o", tmp / "no" / "library.md"], "-o", "does not exist"),
+        (["matrix", "--workers", "0"], "--workers", "at least 1"),
+        (["evaluate", "--data", tmp, "-o", tmp / "validation.png"], "-o", ".md"),
+        (["build-emotions", "--data", tmp / "none"], "--data", "not a folder"),
+        (["build-emotions", "--data", tmp, "-o", tmp / "none"], "-o", "not a folder"),
+    ]
+
+
+def test_every_bad_option_is_refused_before_any_work(tmp_path, serial_port, no_work, capsys,
+                                                     monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    cases = [*bad_options(tmp_path, serial_port),
+             (["play", "angry", "knock", "--sim", "--view"], "--view", "no display")]
+    for argv, option, problem in cases:
+        code, out, err = run(argv, capsys)
+        assert code == 2, (argv, out, err)
+        assert err.startswith("styler: error: ") and err.count("\n") == 1, (argv, err)
+        assert option in err and problem in err, (argv, err)
+        assert "Traceback" not in err and out == "", (argv, out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written
+
+
+def test_hw_header_prints_only_once_the_bus_streams(monkeypatch, capsys, tmp_path):
+    from hw.bus import BusError
+    from hw.stream import Progress
+    from styler.library import Library
+
+    prepared = Library().check(str(write_trajectory(
+        keyed_motion([{}, {"elbow_flex": 0.4}, {}], [0.0, 1.0, 2.0]), tmp_path / "g.json")),
+        "neutral")
+    assert prepared.feasible
+
+    def servos_missing(*args, **kwargs):
+        raise BusError("verify", "ID 3 (shoulder_flex) does not answer")
+
+    monkeypatch.setattr(hardware, "play", servos_missing)
+    assert hardware.run_play(prepared, port="/dev/pts/99") == 1
+    out = capsys.readouterr()
+    assert "streaming" not in out.out and "ID 3" in out.err
+
+    def streams(*args, progress, **kwargs):
+        progress(Progress("soft_start", 0.0, 1.0, 0.0, "elbow_flex", 1))
+        raise BusError("no_reply", "ID 3 (shoulder_flex) stopped answering")
+
+    monkeypatch.setattr(hardware, "play", streams)
+    assert hardware.run_play(prepared, port="/dev/pts/99") == 1
+    first = capsys.readouterr().out.splitlines()[0]
+    assert "checked feasible; streaming at 100 Hz to /dev/pts/99" in first
+
+
+def test_check_hw_options_returns_the_port_from_the_option_or_the_configuration(serial_port,
+                                                                               tmp_path):
+    assert hardware.check_hw_options(serial_port) == serial_port
+    text = (REPO / "hw" / "arm9.toml").read_text()
+    assert 'port = "/dev/ttyUSB0"' in text
+    toml = tmp_path / "arm.toml"
+    toml.write_text(text.replace('port = "/dev/ttyUSB0"', f'port = "{serial_port}"'))
+    assert hardware.check_hw_options(None, config=str(toml)) == serial_port
+    gone = tmp_path / "gone.toml"
+    gone.write_text(text.replace('port = "/dev/ttyUSB0"', f'port = "{tmp_path / "ttyUSB9"}"'))
+    with pytest.raises(InputError, match=r"ttyUSB9 \(the \[bus\] port of .*gone\.toml\): "
+                       "cannot open the serial port: no such file"):
+        hardware.check_hw_options(None, config=str(gone))
+
+
+# ---- build-emotions: where it writes -------------------------------------------------------
+
+
+def fake_checkout(root: Path) -> Path:
+    (root / "trajectories" / "emotions").mkdir(parents=True)
+    (root / "trajectories" / ".styler-data").write_text("marker\n")
+    (root / "trajectories" / "emotions" / "recipes.json").write_text("{}\n")
+    return root / "trajectories" / "emotions"
+
+
+@pytest.fixture()
+def installed(tmp_path, monkeypatch):
+    """styler as a non-editable install: its built-in emotions in site-packages, no marker."""
+    site = tmp_path / "site-packages" / "styler_data" / "trajectories" / "emotions"
+    site.mkdir(parents=True)
+    monkeypatch.setattr(emotions, "emotions_dir", lambda: site)
+    return site
+
+
+def test_build_emotions_writes_into_the_checkout_of_the_current_folder(tmp_path, installed,
+                                                                        monkeypatch, capsys):
+    checkout = fake_checkout(tmp_path / "clone")
+    assert emotions.default_output(tmp_path / "clone") == (checkout, checkout / "recipes.json")
+    calls = []
+    monkeypatch.setattr(emotions, "build_emotions",
+                        lambda data, out, recipes: calls.append((out, recipes)) or [])
+    monkeypatch.chdir(tmp_path / "clone")
+    code, out, err = run(["build-emotions", "--data", tmp_path], capsys)
+    assert code == 0, err
+    assert calls == [(Path("trajectories/emotions"), Path("trajectories/emotions/recipes.json"))]
+    assert out == "writing the emotions to trajectories/emotions/\n"
+
+
+def test_build_emotions_outside_a_checkout_needs_o(tmp_path, installed, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(InputError, match="-o"):
+        emotions.default_output()
+    with pytest.raises(InputError, match="installed copy"):
+        emotions.build_emotions(tmp_path, None)  # the API too: nothing into site-packages
+    code, out, err = run(["build-emotions", "--data", tmp_path], capsys)
+    assert code == 2 and err.count("\n") == 1 and "-o DIR" in err and out == ""
+    assert list(installed.iterdir()) == []
+
+
+def test_build_emotions_from_a_checkout_writes_there_wherever_it_runs(tmp_path, monkeypatch):
+    checkout = fake_checkout(tmp_path / "clone")
+    monkeypatch.setattr(emotions, "emotions_dir", lambda: checkout)  # an editable install
+    monkeypatch.chdir(tmp_path)
+    assert emotions.default_output() == (checkout, checkout / "recipes.json")
+
+
+# ---- progress -------------------------------------------------------------------------------
+
+
+def fake_matrix(*, workers, progress):
+    cells = [feasibility.Cell("knock", "angry", i, "ok") for i in feasibility.INTENSITIES]
+    for k in range(len(cells)):
+        progress(k + 1, len(cells))
+    return cells
+
+
+def test_matrix_progress_on_a_terminal_of_unknown_size_and_not_in_a_pipe(monkeypatch, capsys):
+    monkeypatch.setattr(feasibility, "matrix", fake_matrix)
+    code, out, err = run(["matrix"], capsys)  # stderr captured: not a terminal
+    assert code == 0 and err == "" and out.startswith("# The library's feasibility matrix")
+    master, slave = os.openpty()  # a terminal whose size nobody set (0 × 0)
+    try:
+        with os.fdopen(os.dup(slave), "w") as tty:
+            monkeypatch.setattr(sys, "stderr", tty)
+            code, out, _ = run(["matrix"], capsys)
+        ready, _, _ = select.select([master], [], [], 10)
+        shown = os.read(master, 65536).decode() if ready else ""
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert code == 0 and "# The library's feasibility matrix" in out
+    assert "checking: 0 cells" in shown  # tqdm draws nothing on a terminal of 0 rows
+    assert shown.endswith("\r") and "checking" not in out  # cleared; stdout clean
+
+
+# ---- rendering backends ---------------------------------------------------------------------
+
+
+NullFunctionError = type("NullFunctionError", (Exception,), {})
+"""PyOpenGL's error for a function whose library is missing (by name: importing PyOpenGL here
+would pick its platform for the whole test process)."""
+
+
+class _Missing:
+    """A GL context whose library is missing, failing as mujoco.osmesa's does, __del__ too."""
+
+    def __init__(self, width, height):
+        raise NullFunctionError("Attempt to call an undefined function OSMesaCreateContextExt")
+
+    def __del__(self):
+        self._context.free()
+
+
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
+def test_a_missing_render_library_is_one_line_saying_what_to_install(monkeypatch):
+    from styler.show import render
+
+    monkeypatch.setenv("MUJOCO_GL", "glfw")
+    monkeypatch.setattr(mujoco, "GLContext", _Missing)
+    with pytest.raises(InputError) as e:  # and the half-made context's __del__ stays quiet
+        render.check_backend()
+    message = e.value.message
+    assert message.startswith("MUJOCO_GL=glfw: ") and "use MUJOCO_GL=egl" in message
+    assert "\n" not in message
+    assert render._backend_problem("osmesa", NullFunctionError("...")) == (
+        "OSMesa is not installed: apt-get install libosmesa6 (Debian/Ubuntu), or use "
+        "MUJOCO_GL=egl")
+    assert "libegl1" in render._backend_problem("egl", NullFunctionError("..."))
+
+
+@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa is installed")
+def test_readme_osmesa_hint_without_osmesa_says_what_to_install(tmp_path):
+    gesture = write_trajectory(keyed_motion([{}, {"elbow_flex": 0.3}, {}], [0.0, 0.5, 1.0]),
+                               tmp_path / "g.json")
+    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
+    env["MUJOCO_GL"] = "osmesa"
+    p = subprocess.run([sys.executable, "-m", "styler.cli", "play", "neutral", str(gesture),
+                        "--sim", "--record", str(tmp_path / "out.gif")], capture_output=True,
+                       text=True, env=env, timeout=120)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr == ("styler: error: MUJOCO_GL=osmesa: OSMesa is not installed: apt-get "
+                        "install libosmesa6 (Debian/Ubuntu), or use MUJOCO_GL=egl\n")
+    assert p.stdout == "" and not (tmp_path / "out.gif").exists()  # before anything ran
+
+
+def test_fix_shows_its_progress_bar_through_every_repair_check(tmp_path, capsys):
+    import json
+
+    fast = write_trajectory(keyed_motion([{}, {"elbow_flex": 1.4}, {}], [0.0, 0.25, 0.5]),
+                            tmp_path / "fast.json")
+    code, out, err = run(["check", "neutral", fast, "--fix", "--no-sim", "--json"], capsys)
+    doc = json.loads(out)
+    assert code == 0 and doc["repair"]["slowdown"] > 1.0 and err == "", err
