@@ -60,7 +60,7 @@ servo answered with an error code, a packet that could not be sent."""
 SDK_LATENCY_MS = 16.0
 """dynamixel-sdk's hard-coded LATENCY_TIMER: its packet timeout is wire time + 2·16 + 2 ms."""
 
-PTY_LATENCY_MS = 4.0
+PTY_LATENCY_MS = 20.0
 """Latency assumed for a pseudo-terminal (the fake bus): no USB adapter, only the scheduling of
 two processes on a loaded machine, so a missing reply costs 10 ms instead of the SDK's 34 ms."""
 
@@ -212,6 +212,38 @@ def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connecti
     return Connection(port, _PacketHandler(), path, baud, latency_ms, tuple(warnings))
 
 
+def packet_timeout(conn: Connection) -> float:
+    """Seconds a request waits for its reply beyond the wire time (as `_Port` sets it)."""
+    return (2.0 * conn.latency_ms + 2.0) / 1000.0
+
+
+def drain(conn: Connection, quiet: float = QUIET) -> None:
+    """Discard late replies until the line is quiet for `quiet` s (bounded by one packet
+    timeout more), so a reply that missed its deadline is not taken for the answer to the
+    next request."""
+    ser = conn.port.ser
+    now = time.perf_counter()
+    end = now + packet_timeout(conn) + quiet
+    quiet_since = now
+    while now < end:
+        waiting = ser.in_waiting
+        if waiting:
+            ser.read(waiting)
+            quiet_since = now
+        elif now - quiet_since > quiet:
+            return
+        time.sleep(0.0001)
+        now = time.perf_counter()
+
+
+def settle_line(conn: Connection) -> None:
+    """After a request that was retried or went unanswered: swallow a late reply, which would
+    otherwise answer the next request to that servo (its firmware version taken for its
+    Hardware Error Status). The line must stay quiet for twice a packet timeout: a late reply
+    to the retry comes about one timeout after the late reply to the first try."""
+    drain(conn, 2.0 * packet_timeout(conn))
+
+
 def _field(eeprom: bytes, address: int, size: int) -> int:
     """An unsigned item from the EEPROM block read at setup (it starts at EEPROM_START)."""
     at = address - EEPROM_START
@@ -274,6 +306,7 @@ class Bus:
         self.warnings: list[str] = []
         self.firmware: dict[int, int] = {}
         self.ready = False
+        self.was_powered = False  # every servo had torque on before setup (else: it rested)
 
     # ---- lifecycle ----------------------------------------------------------------------
 
@@ -357,6 +390,7 @@ class Bus:
         joint ranges, velocity limit from the no-load speed (EEPROM, written only when it
         differs); no profile, bus watchdog cleared; then torque on, holding the present pose."""
         lo, hi = self.lo, self.hi
+        self.was_powered = all(self.torque_enabled(self.ids).values())
         for k, joint in enumerate(self.config.joints):
             servo_id = joint.id
             self._write(servo_id, TORQUE_ENABLE, 1, 0)
@@ -539,6 +573,8 @@ class Bus:
             c = self._conn()
             model, result, _ = c.ph.ping(c.port, servo_id)
             if result == COMM_SUCCESS:
+                if corrupt or timeouts:
+                    self._settle_line()
                 return model
             if result == COMM_RX_TIMEOUT:
                 timeouts += 1
@@ -550,6 +586,9 @@ class Bus:
                     raise BusError("corrupt", f"garbled replies from {self.name(servo_id)} to "
                                    f"{corrupt} pings: wiring, termination or baud rate?",
                                    (servo_id,))
+
+    def _settle_line(self) -> None:
+        settle_line(self._conn())
 
     def _ensure_status_return(self, servo_id: int) -> None:
         """Status Return Level 2 (every instruction answered), which setup relies on."""
@@ -575,6 +614,8 @@ class Bus:
         while True:
             data, result, error = call(self._conn())
             if result == COMM_SUCCESS:
+                if corrupt or timeouts:
+                    self._settle_line()
                 code = error & ~ALERT
                 if code:
                     raise BusError("refused", f"{self.name(servo_id)} refused {what}: "
@@ -666,23 +707,8 @@ class Bus:
         group.failed_id = next(i for i in ids if i not in group.data)
         return group
 
-    def _drain(self) -> None:
-        """Discard late replies until the line is quiet (bounded by one packet timeout), so a
-        reply that missed its deadline is not taken for the answer to the next request."""
-        c = self._conn()
-        ser = c.port.ser
-        now = time.perf_counter()
-        end = now + (2.0 * c.latency_ms + 2.0) / 1000.0
-        quiet_since = now
-        while now < end:
-            waiting = ser.in_waiting
-            if waiting:
-                ser.read(waiting)
-                quiet_since = now
-            elif now - quiet_since > QUIET:
-                return
-            time.sleep(0.0001)
-            now = time.perf_counter()
+    def _drain(self, quiet: float = QUIET) -> None:
+        drain(self._conn(), quiet)
 
     def _plain_read(self, address: int, length: int, ids: list[int]) -> _Group:
         """Plain sync read (one status per servo, in order); stops at the first failure."""

@@ -1,6 +1,7 @@
 """Streaming a checked trajectory to the servos at a fixed rate, under a safety supervisor.
 
-`stream` moves the arm slowly from where it is (a joint resting on a hard stop just past its
+`stream` waits until the arm, just set up, holds still (torque on, it settles under gravity for
+a moment), then moves it slowly from where it is (a joint resting on a hard stop just past its
 range: from the range's edge) to the trajectory's first pose (a checked min-jerk move), plays
 the trajectory on absolute deadlines (goal k = trajectory at k/rate, read back every cycle),
 then holds the last pose or makes a second checked move to rest. The
@@ -32,6 +33,8 @@ from hw.bus import Bus, BusError, decode_hardware_error
 from hw.config import ArmConfig, load_config
 from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
+from styler.motion.transition import at_rest, bridge
+from styler.physics import heat
 from styler.physics.check import CheckLimits, Report, check
 from styler.robot.arm import JOINTS, load_arm
 
@@ -55,6 +58,15 @@ FAILED_READS = 3
 
 HEALTH_EVERY = 10
 """Every this many cycles, also read current, temperature and Hardware Error Status."""
+
+STILL_TICKS = 1
+"""Largest change of any joint (ticks) over STILL_SPAN for the arm to count as still."""
+
+STILL_SPAN = 0.1
+"""Seconds between the two readings that must agree for the arm to count as still."""
+
+STILL_TIMEOUT = 2.0
+"""Longest wait for the arm to hold still before the soft start, s (then: a warning)."""
 
 SPIN = 0.0005
 """Last stretch before a deadline that is busy-waited rather than slept, s."""
@@ -134,15 +146,12 @@ class _Stop(Exception):
 def slow_move(start: np.ndarray, end: np.ndarray, rate: float,
               speed: float = SOFT_START_SPEED) -> Trajectory:
     """A min-jerk move between two poses whose fastest joint peaks at `speed` rad/s, sampled at
-    `rate` Hz (at least MIN_MOVE long)."""
+    `rate` Hz (at least MIN_MOVE long): the performer's entry bridge (styler.motion.transition)
+    from and to a still pose."""
     start, end = np.asarray(start, float), np.asarray(end, float)
     distance = float(np.max(np.abs(end - start)))
     duration = max(MIN_MOVE, MIN_JERK_PEAK * distance / speed)
-    n = max(2, math.ceil(duration * rate) + 1)
-    t = np.linspace(0.0, duration, n)
-    u = t / duration
-    s = u**3 * (10.0 - 15.0 * u + 6.0 * u**2)
-    return Trajectory(t, start + (end - start) * s[:, None], metadata={"name": "slow move"})
+    return bridge(at_rest(start), at_rest(end), duration, rate, name="slow move")
 
 
 def _into_range(q: np.ndarray, slack: float = RANGE_SLACK) -> np.ndarray:
@@ -153,8 +162,10 @@ def _into_range(q: np.ndarray, slack: float = RANGE_SLACK) -> np.ndarray:
     return np.where(near, np.clip(q, arm.lower, arm.upper), q)
 
 
-def _check_move(move: Trajectory, rate: float, what: str) -> None:
-    report = check(move, limits=CheckLimits(margin=0.0, control_rate=rate))
+def _check_move(move: Trajectory, rate: float, what: str, before: str = heat.HOLD) -> None:
+    """Refused unless the move passes the check; `before`: what the servos' heat starts from
+    (styler.physics.heat: "cold" after the arm rested unpowered, "hold" after holding)."""
+    report = check(move, limits=CheckLimits(margin=0.0, control_rate=rate, heat_before=before))
     if not report.feasible:
         v = report.violations[0]
         raise Refused(f"{what} is not feasible: {v.kind} on {v.joint} ({v.value:.3f} vs "
@@ -165,6 +176,27 @@ def _schedule(trajectory: Trajectory, rate: float) -> np.ndarray:
     """Phase times k/rate, k = 0..⌈duration·rate⌉ (the last one clipped onto the end)."""
     n = math.ceil(trajectory.duration * rate - 1e-9) + 1
     return np.minimum(np.arange(n) / rate, trajectory.duration)
+
+
+def _still_positions(bus: Bus) -> np.ndarray:
+    """Present positions once the arm holds still (two readings STILL_SPAN apart agree within
+    STILL_TICKS), so it does not move between the soft start's planning and its first goal;
+    after STILL_TIMEOUT, the last reading, with a warning."""
+    before = bus.read_positions()
+    give_up = time.perf_counter() + STILL_TIMEOUT
+    while True:
+        time.sleep(STILL_SPAN)
+        now = bus.read_positions()
+        moved = np.abs(now - before)
+        if moved.max() <= STILL_TICKS:
+            return now
+        if time.perf_counter() > give_up:
+            k = int(np.argmax(moved))
+            bus.warnings.append(f"{bus.name(bus.ids[k])} still moving ({int(moved[k])} ticks in "
+                                f"{STILL_SPAN:g} s) {STILL_TIMEOUT:g} s after torque on; the "
+                                "soft start begins from its last reading")
+            return now
+        before = now
 
 
 def _wait_until(deadline: float) -> None:
@@ -383,9 +415,10 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
         if end == "rest":
             moves["rest"] = slow_move(last, load_arm().rest_pose(), rate, soft_start_speed)
             _check_move(moves["rest"], rate, "the move to rest")
-        present = _into_range(config.to_radians(bus.read_positions()))
+        present = _into_range(config.to_radians(_still_positions(bus)))
         moves["soft_start"] = slow_move(present, first, rate, soft_start_speed)
-        _check_move(moves["soft_start"], rate, "the soft start from the present pose")
+        _check_move(moves["soft_start"], rate, "the soft start from the present pose",
+                    heat.HOLD if bus.was_powered else heat.COLD)
     except Refused as e:
         state = bus.safe_stop()
         raise Refused(f"{e.message}; nothing moved; "

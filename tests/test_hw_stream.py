@@ -5,6 +5,8 @@ test_cli_hw.py; both share the helpers here."""
 from __future__ import annotations
 
 import json
+import os
+import math
 from pathlib import Path
 
 import numpy as np
@@ -66,6 +68,20 @@ def motion() -> Trajectory:
     return small_raise()
 
 
+def raise_and_stay() -> Trajectory:
+    """The arm 0.5 rad out sideways with the forearm turned, a 1.2 s min-jerk move from rest
+    that ends there, away from the rest pose (it passes the physics check)."""
+    rest = load_arm().rest_pose()
+    t = np.linspace(0.0, 1.2, 121)
+    u = t / 1.2
+    delta = np.zeros(len(JOINTS))
+    delta[ABD], delta[PRON] = 0.5, 0.4
+    traj = Trajectory(t, rest + (u**3 * (10 - 15 * u + 6 * u**2))[:, None] * delta,
+                      metadata={"name": "raise and stay"})
+    assert check(traj).feasible
+    return traj
+
+
 def sideways_fling() -> Trajectory:
     """A 0.3 s fling of the arm sideways by 1.5 rad: far beyond the servos, never feasible."""
     rest = load_arm().rest_pose()
@@ -97,8 +113,10 @@ def assert_on_rate_grid(play: list[dict], trajectory: Trajectory, rate: float,
     t = np.array([c["t"] for c in play])
     k = t[:-1] * rate
     np.testing.assert_allclose(k, np.round(k), atol=1e-6)
-    assert np.all(np.diff(np.round(k)) >= 1) and 0 < t[-1] - t[-2] <= 1 / rate + 1e-9
-    assert len(play) + skipped >= round(trajectory.duration * rate) + 1
+    slots = math.ceil(trajectory.duration * rate - 1e-9) + 1  # k = 0 .. slots-1, the last clipped
+    grid = np.append(np.round(k), slots - 1)
+    assert grid[0] == 0 and np.all(np.diff(grid) >= 1)
+    assert slots - len(play) <= skipped  # every slot not played was a skip, counted as one
     assert t[0] == 0.0 and t[-1] == pytest.approx(trajectory.duration)
     goals = np.array([c["goal"] for c in play])
     assert np.abs(goals - ticks(trajectory.at(trajectory.times[0] + t))).max() <= 1
@@ -127,7 +145,9 @@ def test_streamed_goals_are_the_checked_trajectory_on_the_rate_grid(fake, tmp_pa
     soft = np.array([c["goal"] for c in cycles if c["phase"] == "soft_start"])
     assert np.abs(soft[0] - cycles[0]["present"]).max() <= 5
     assert np.abs(soft[-1] - ticks(motion.positions[0])).max() <= 1
-    assert np.abs(np.diff(soft, axis=0)).max() <= 0.3 / RATE * TICKS_PER_RAD + 1
+    slots = np.diff([round(c["t"] * RATE) for c in cycles if c["phase"] == "soft_start"])
+    step = np.abs(np.diff(soft, axis=0)).max(axis=1)  # per logged cycle; skips span slots
+    assert np.all(step <= slots * 0.3 / RATE * TICKS_PER_RAD + 1)
 
     # afterwards every servo holds the last pose, torque on
     assert list(result.final_goal) == cycles[-1]["goal"]
@@ -153,6 +173,18 @@ def test_no_goal_ever_leaves_the_joint_ranges_even_for_a_motion_beyond_them(fake
     assert np.abs(goals[-1] - ticks(load_arm().rest_pose())).max() <= 1
     assert result.safe_state == "torque_off" and "torque off" in result.reason
     assert set(bus_process.registers(TORQUE, 1).values()) == {0}
+
+
+def test_an_infeasible_move_to_rest_is_refused_before_anything_moves(fake):
+    # at 50 rad/s the move back to rest is far beyond the servos: its check must refuse it
+    bus_process = fake()
+    config = default_config()
+    with Bus(config, bus_process.path) as bus, pytest.raises(Refused) as e:
+        stream(raise_and_stay(), bus, config, end="rest", soft_start_speed=50.0)
+    message = e.value.message
+    assert message.startswith("the move to rest is not feasible: ") and "nothing moved" in message
+    assert not e.value.report.feasible
+    assert len(bus_process.goal_writes()) <= 1  # the hold (goal = present), no streamed goal
 
 
 # ---- Ctrl-C -----------------------------------------------------------------------------------
@@ -209,10 +241,17 @@ def test_play_command_refuses_an_infeasible_motion_and_names_a_bad_port(tmp_path
     fling = sideways_fling()
     write_trajectory(fling, tmp_path / "fling.json")
     write_trajectory(motion, tmp_path / "fine.json")
-    port = str(tmp_path / "no-such-port")
-    assert main(["play", "neutral", str(tmp_path / "fling.json"), "--hw", "--port", port]) == 1
+    master, slave = os.openpty()  # a port that exists, with nothing behind it
+    try:
+        port = os.ttyname(slave)
+        assert main(["play", "neutral", str(tmp_path / "fling.json"), "--hw", "--port",
+                     port]) == 1
+    finally:
+        os.close(master)
+        os.close(slave)
     out = capsys.readouterr().out
     assert "refused:" in out and "nothing was sent" in out
+    port = str(tmp_path / "no-such-port")
     assert main(["play", "neutral", str(tmp_path / "fine.json"), "--hw", "--port", port]) == 2
     err = capsys.readouterr().err
     assert "no-such-port" in err and "cannot open the serial port" in err

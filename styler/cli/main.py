@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -19,6 +21,7 @@ from styler.errors import InputError
 EXAMPLES = {
     "learn": "styler learn bye_normal.bvh bye_angry.bvh -o angry.json --name angry "
              "--attribution 'captures: Bandai Namco Research Motion Dataset, CC BY-NC 4.0'",
+    "tune": "styler tune angry.json --tempo 1.2 --amplitude arm=1.1 --lean -3deg -o angry2.json",
     "apply": "styler apply angry knock -o angry_knock.csv --intensity 0.8",
     "import-bvh": "styler import-bvh dataset-1_bye_normal_001.bvh -o bye.json",
     "plot": "styler plot angry knock -o knock.png --joints shoulder_flex,elbow_flex",
@@ -30,6 +33,7 @@ EXAMPLES = {
     "evaluate": "styler evaluate --data ../shared/data/bandai -o docs/validation.md",
     "fake-bus": "styler fake-bus --ids 1-9 --log wire.jsonl --fault drop=3@2.0",
     "servos": "styler servos scan --port /dev/ttyUSB0 --ids 1-9",
+    "serve": "styler serve --hw --port /dev/ttyUSB0  (then: curl localhost:8765/state)",
 }
 
 
@@ -48,6 +52,13 @@ def _floats(text: str) -> tuple[float, ...]:
             f"expected numbers separated by commas: {text!r}") from None
 
 
+def _sides(text: str) -> tuple[str, ...]:
+    sides = tuple(x.strip() for x in text.split(","))
+    if not all(x in ("right", "left") for x in sides):
+        raise argparse.ArgumentTypeError(f"{text!r}: use right or left, comma-separated per pair")
+    return sides
+
+
 def _parts(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
 
@@ -64,35 +75,151 @@ def _variants(text: str) -> dict[str, dict]:
     return {name: VARIANTS[name] for name in _parts(text)}
 
 
+TRAJECTORY_FILES = (".json", ".csv")
+
+OPTIONS = {"intensity": "--intensity", "parts": "--parts", "components": "--components",
+           "method": "--method", "speed_mode": "--speed-mode", "control_rate": "--control-rate",
+           "derate": "--derate", "velocity_limit": "--velocity-limit", "rate": "--rate",
+           "fps": "--fps", "end": "--end"}
+"""API parameter -> the option that sets it, to name the option in an error."""
+
+
+def _output(path: str | None, option: str = "-o", suffixes: Sequence[str] = ()) -> None:
+    """Check an output file before any work: its extension and its folder."""
+    if path is None:
+        return
+    p = Path(path)
+    if suffixes and p.suffix.lower() not in suffixes:
+        raise InputError(f"cannot write {p.suffix or 'a file without an extension'}; use "
+                         f"{' or '.join(suffixes)}", source=option, field=str(path))
+    if p.is_dir():
+        raise InputError("is a folder, not a file", source=option, field=str(path))
+    if not p.parent.is_dir():
+        raise InputError(f"folder {p.parent} does not exist", source=option, field=str(path))
+
+
+def _positive(value: float | None, option: str, unit: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"must be a positive number of {unit}, got {value:g}", source=option)
+
+
+def _folder(path: str, option: str) -> Path:
+    if not Path(path).is_dir():
+        raise InputError("not a folder", source=option, field=path)
+    return Path(path)
+
+
+def _progress_bar(desc: str, unit: str):
+    """A tqdm bar on stderr, drawn only on a terminal (80 × 24 when it reports no size, which
+    tqdm would take for no room at all), so piped or captured output stays clean."""
+    from tqdm import tqdm
+
+    tty = sys.stderr.isatty()
+    try:
+        size = os.get_terminal_size(sys.stderr.fileno()) if tty else None
+    except (OSError, ValueError):
+        size = None
+    return tqdm(desc=desc, unit=unit, file=sys.stderr, leave=False, disable=not tty,
+                ncols=size.columns if size and size.columns else 80,
+                nrows=size.lines if size and size.lines else 24)
+
+
 # --- commands -----------------------------------------------------------------------------
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
     from styler.motion.files import read_trajectory, sha256_file
+    from styler.style.pair_warnings import pair_warnings
     from styler.style.periods import Segmentation
     from styler.style.transform import LearnSettings, Provenance, Source, learn
     from styler.style.transform_file import write_transform
 
-    neutral = read_trajectory(args.neutral, side=args.side)
-    emotional = read_trajectory(args.emotional, side=args.side)
-    if args.boundaries_neutral is not None:
-        neutral = neutral.replace(boundaries=args.boundaries_neutral)
-    if args.boundaries_emotional is not None:
-        emotional = emotional.replace(boundaries=args.boundaries_emotional)
-    sources = tuple(Source(role, Path(p).name, sha256_file(p))
-                    for role, p in (("neutral", args.neutral), ("emotional", args.emotional)))
-    settings = LearnSettings(Segmentation(mode=args.segment), args.amplitude_source)
+    _output(args.output, "-o", (".json",))
+    files = [str(f) for f in args.takes]
+    if len(files) % 2:
+        raise InputError("give the takes in pairs: NEUTRAL EMOTIONAL [NEUTRAL EMOTIONAL ...]",
+                         field="takes")
+    n_pairs = len(files) // 2
+    sides = args.side if len(args.side) > 1 else args.side * n_pairs
+    if len(sides) != n_pairs:
+        raise InputError(f"--side names {len(sides)} arms for {n_pairs} pairs", field="--side")
+    if n_pairs > 1 and (args.boundaries_neutral is not None
+                        or args.boundaries_emotional is not None):
+        raise InputError("--boundaries-neutral/--boundaries-emotional need a single pair",
+                         field="--boundaries-neutral")
+    pairs, sources = [], []
+    for k in range(n_pairs):
+        n_file, e_file, side = files[2 * k], files[2 * k + 1], sides[k]
+        neutral = read_trajectory(n_file, side=side)
+        emotional = read_trajectory(e_file, side=side)
+        if args.boundaries_neutral is not None:
+            neutral = neutral.replace(boundaries=args.boundaries_neutral)
+        if args.boundaries_emotional is not None:
+            emotional = emotional.replace(boundaries=args.boundaries_emotional)
+        pairs.append((neutral, emotional))
+        sources += [Source(role, Path(f).name, sha256_file(f))
+                    for role, f in (("neutral", n_file), ("emotional", e_file))]
+    settings = LearnSettings(Segmentation(mode=args.segment), args.amplitude_source,
+                             tempo_source=args.tempo_source)
     name = args.name or Path(args.output).stem
     transform = learn(
-        neutral, emotional, name=name, settings=settings, description=args.description,
-        provenance=Provenance(sources, __version__, args.attribution, args.license,
+        pairs, name=name, settings=settings, description=args.description,
+        provenance=Provenance(tuple(sources), __version__, args.attribution, args.license,
                               " ".join(["styler", *map(str, args.argv)])),
     )
     write_transform(transform, args.output)
     ratio = ", ".join(f"{c} {r:.2f}" for c, r in transform.amplitude_ratio.items())
     print(f"{args.output}: {name}: duration ratio {transform.duration_ratio:.2f}, "
-          f"amplitude ratios {ratio}")
+          f"amplitude ratios {ratio}" + (f" (pooled from {n_pairs} pairs)" if n_pairs > 1
+                                         else ""))
+    for k, (neutral, emotional) in enumerate(pairs):
+        pair_files = files[2 * k : 2 * k + 2]
+        for warning in pair_warnings(neutral, emotional, name=name, side=sides[k],
+                                     others=[_other_arm(p, sides[k]) for p in pair_files],
+                                     files=[Path(p).name for p in pair_files],
+                                     segmentation=settings.segmentation):
+            print(f"styler: warning: {warning}", file=sys.stderr)
     return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from styler.style.transform_file import read_transform, write_transform
+    from styler.style.tuning import angle, describe, tune
+
+    _output(args.output, "-o", (".json",))
+    transform = read_transform(args.transform)
+    amplitude = {}
+    for item in args.amplitude:
+        group, _, factor = item.partition("=")
+        try:
+            amplitude[group.strip()] = float(factor)
+        except ValueError:
+            raise InputError(f"cannot read {item!r}; write GROUP=FACTOR, e.g. arm=1.1",
+                             field="--amplitude") from None
+    lean = angle(args.lean) if args.lean else 0.0
+    note = (describe(args.tempo, amplitude, lean) + " ("
+            + " ".join(["styler", *map(str, args.argv)]) + ")")
+    tuned = tune(transform, tempo=args.tempo, amplitude=amplitude, lean=lean, note=note)
+    tuned = replace(tuned, name=args.name or tuned.name,
+                    description=tuned.description if args.description is None
+                    else args.description)
+    write_transform(tuned, args.output)
+    print(f"{args.output}: {tuned.name}: {note}")
+    return 0
+
+
+def _other_arm(path: str, side: str):
+    """A BVH take retargeted from its other arm (None for other files, or if it fails)."""
+    from styler.motion.mocap import import_bvh
+
+    if Path(path).suffix.lower() != ".bvh":
+        return None
+    try:
+        return import_bvh(path, side="left" if side == "right" else "right")
+    except InputError:
+        return None
 
 
 def _styled(args: argparse.Namespace, library=None):
@@ -114,6 +241,8 @@ def _styled(args: argparse.Namespace, library=None):
 def cmd_apply(args: argparse.Namespace) -> int:
     from styler.motion.files import write_trajectory
 
+    _output(args.output, "-o", TRAJECTORY_FILES)
+    _positive(args.rate, "--rate", "Hz")
     _, blend, styled = _styled(args)
     write_trajectory(styled, args.output)
     print(f"{args.output}: {blend.name} at intensity {args.intensity:g}, "
@@ -125,6 +254,7 @@ def cmd_import_bvh(args: argparse.Namespace) -> int:
     from styler.motion.files import write_trajectory
     from styler.motion.mocap import import_bvh
 
+    _output(args.output, "-o", TRAJECTORY_FILES)
     traj = import_bvh(args.bvh, side=args.side)
     write_trajectory(traj, args.output)
     print(f"{args.output}: {len(traj)} frames at {traj.rate:g} Hz ({traj.duration:.2f} s), "
@@ -134,8 +264,14 @@ def cmd_import_bvh(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from styler.motion.files import read_trajectory
+    from styler.robot.arm import JOINTS
     from styler.show.plot import plot_angles
 
+    _output(args.output, "-o", (".png",))
+    unknown = [j for j in args.joints if j not in JOINTS]
+    if unknown:
+        raise InputError(f"unknown joint {unknown[0]!r}; use {', '.join(JOINTS)}",
+                         source="--joints")
     neutral, blend, styled = _styled(args)
     reference = read_trajectory(args.reference, side=args.side) if args.reference else None
     torque = None
@@ -176,13 +312,14 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 
 def _limits(args: argparse.Namespace):
+    """The check's limits from the options (InputError names the option), before any work."""
     from styler.physics.check import CheckLimits
 
     return CheckLimits(control_rate=args.control_rate, derate=args.derate,
                        velocity_limit=args.velocity_limit, simulate=not args.no_sim)
 
 
-def _prepare(args: argparse.Namespace):
+def _prepare(args: argparse.Namespace, limits):
     from styler.library import Library
     from styler.library.prepare import prepare
 
@@ -194,16 +331,13 @@ def _prepare(args: argparse.Namespace):
 
     def progress(checks: int) -> None:
         nonlocal bar
-        if bar is None:
-            from tqdm import tqdm
-
-            bar = tqdm(desc="repairing", unit=" checks", file=sys.stderr, leave=False,
-                       disable=not sys.stderr.isatty())
+        if bar is None:  # not `bar or ...`: a tqdm of unknown total has no truth value
+            bar = _progress_bar("repairing", " checks")
         bar.update(1)
 
     try:
         return prepare(neutral, library.blend(args.emotion), args.intensity, fix=args.fix,
-                       limits=_limits(args), parts=args.parts, speed_mode=args.speed_mode,
+                       limits=limits, parts=args.parts, speed_mode=args.speed_mode,
                        method=args.method, components=args.components, progress=progress)
     finally:
         if bar is not None:
@@ -231,22 +365,54 @@ def _print_prepared(prepared, as_json: bool) -> None:
 
 
 def cmd_check(args: argparse.Namespace) -> int:
-    prepared = _prepare(args)
+    prepared = _prepare(args, _limits(args))
     _print_prepared(prepared, args.json)
     return 0 if prepared.feasible else 1
 
 
-def cmd_play(args: argparse.Namespace) -> int:
-    if args.hw:  # style and check here, stream in hw/ (it refuses what failed the check)
-        from styler.cli.hardware import run_play
+SIM_ONLY = {"record": "--record", "view": "--view", "ghost": "--ghost", "fps": "--fps"}
+HW_ONLY = {"port": "--port", "baud": "--baud", "config": "--config", "log": "--log",
+           "end": "--end", "torque_off_at_end": "--torque-off-at-end"}
 
-        return run_play(_prepare(args), port=args.port, baud=args.baud,
-                        rate=args.control_rate, config=args.config, log=args.log,
-                        end=args.end, torque_off_at_end=args.torque_off_at_end)
-    if not args.sim:
+
+def _only_with(args: argparse.Namespace, options: dict[str, str], where: str) -> None:
+    for dest, option in options.items():
+        if getattr(args, dest) not in (None, False):
+            raise InputError(f"only with {where}", source=option)
+
+
+def cmd_play(args: argparse.Namespace) -> int:
+    if not (args.sim or args.hw):
         raise InputError("say where to play: --sim (MuJoCo) or --hw (the servos)",
                          field="play")
-    prepared = _prepare(args)
+    # every option is checked here, before anything is styled, checked or simulated
+    _only_with(args, SIM_ONLY if args.hw else HW_ONLY, "--sim" if args.hw else "--hw")
+    limits = _limits(args)
+    if args.hw:  # style and check here, stream in hw/ (it refuses what failed the check)
+        from styler.cli.hardware import check_hw_options, run_play
+
+        port = check_hw_options(args.port, args.baud, args.config, args.log)
+        return run_play(_prepare(args, limits), port=port, baud=args.baud,
+                        rate=args.control_rate, config=args.config, log=args.log,
+                        end=args.end, torque_off_at_end=args.torque_off_at_end)
+    fps = 30.0 if args.fps is None else args.fps
+    if args.fps is not None and not args.record:
+        raise InputError("only with --record", source="--fps")
+    if args.ghost and not (args.record or args.view):
+        raise InputError("only with --record or --view", source="--ghost")
+    if args.record or args.view:
+        from styler.show import render
+
+        if args.record:
+            try:
+                render.check_output(args.record, fps)
+            except InputError as e:  # name the option: --record FILE or --fps
+                raise InputError(e.problem, source="--fps" if e.field == "fps" else "--record",
+                                 field=e.source) from None
+            render.check_backend()
+        if args.view and (problem := render.display_problem()):
+            raise InputError(problem, source="--view")
+    prepared = _prepare(args, limits)
     _print_prepared(prepared, False)
     motion = prepared.playable
     if motion is None:
@@ -267,26 +433,30 @@ def cmd_play(args: argparse.Namespace) -> int:
           f"tracking error RMS {np.degrees(rmse.mean()):.1f} deg mean over joints, worst "
           f"{JOINTS[worst]} {np.degrees(rmse[worst]):.1f} deg "
           f"(max {np.degrees(err[:, worst].max()):.1f} deg)")
+    ghost = prepared.neutral if args.ghost else None
+    ghost_args = {"ghost": None if ghost is None else ghost.positions,
+                  "ghost_times": None if ghost is None else ghost.times + sim.times[0]}
     if args.record:
-        from styler.show import render
-
-        ghost = prepared.neutral if args.ghost else None
-        res = render.record(sim.qpos, sim.times, args.record,
-                            ghost=None if ghost is None else ghost.positions,
-                            ghost_times=None if ghost is None else ghost.times + sim.times[0],
-                            fps=args.fps, progress=sys.stderr.isatty())
+        res = render.record(sim.qpos, sim.times, args.record, fps=fps,
+                            progress=sys.stderr.isatty(), **ghost_args)
         print(f"{res.path}: {res.frames} frames at {res.fps:g} fps")
     if args.view:
-        from styler.show import render
-
-        render.view(sim.qpos, sim.times)
+        render.view(sim.qpos, sim.times, **ghost_args)
     return 0
 
 
 def cmd_build_emotions(args: argparse.Namespace) -> int:
-    from styler.library.emotions import build_emotions
+    from styler.library.emotions import build_emotions, default_output
 
-    for path in build_emotions(Path(args.data), Path(args.output) if args.output else None):
+    data = _folder(args.data, "--data")
+    if args.output:
+        out, recipes = _folder(args.output, "-o"), None
+    else:
+        out, recipes = default_output()
+        if out.is_relative_to(Path.cwd()):  # trajectories/emotions, as the README says
+            out, recipes = (p.relative_to(Path.cwd()) for p in (out, recipes))
+    print(f"writing the emotions to {out}/", flush=True)
+    for path in build_emotions(data, out, recipes):
         print(f"{path}: written")
     return 0
 
@@ -294,9 +464,8 @@ def cmd_build_emotions(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from styler.library import evaluate
 
-    data = Path(args.data)
-    if not data.is_dir():
-        raise InputError("not a folder", source=str(data), field="--data")
+    data = _folder(args.data, "--data")
+    _output(args.output, "-o", (".md",))
     cases = evaluate.run(data, variants=args.variants)
     if not cases:
         raise InputError("no neutral/emotional take pairs found (dataset-N_CONTENT_STYLE_TAKE.bvh)",
@@ -317,19 +486,21 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_matrix(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from styler.library import feasibility
-
-    bar = tqdm(desc="checking", unit=" cells", file=sys.stderr,
-               disable=not sys.stderr.isatty())
+    _output(args.output)
+    if args.workers < 1:
+        raise InputError(f"must be at least 1, got {args.workers}", source="--workers")
+    bar = _progress_bar("checking", " cells")  # before the imports: they take seconds too
 
     def progress(done: int, total: int) -> None:
         bar.total = total
         bar.update(done - bar.n)
 
-    cells = feasibility.matrix(workers=args.workers, progress=progress)
-    bar.close()
+    from styler.library import feasibility
+
+    try:
+        cells = feasibility.matrix(workers=args.workers, progress=progress)
+    finally:
+        bar.close()
     text = feasibility.markdown(cells)
     if args.output:
         from styler.motion.files import write_atomic
@@ -345,6 +516,17 @@ def cmd_fake_bus(args: argparse.Namespace) -> int:
     from hw.fake.server import main as fake_bus
 
     return fake_bus(args.rest)
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    from styler.runtime.server import run as serve
+
+    if not (args.sim or args.hw):
+        raise InputError("say what to drive: --sim (MuJoCo) or --hw (the servos)",
+                         field="serve")
+    return serve(sim=args.sim, port=args.port, config=args.config, baud=args.baud,
+                 rate=args.rate, http_host=args.http_host, http_port=args.http_port,
+                 log=args.log, idle=not args.no_idle, allow_remote=args.allow_remote)
 
 
 def cmd_servos_scan(args: argparse.Namespace) -> int:
@@ -406,23 +588,46 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("learn", "learn an emotional transform from a neutral and an emotional capture",
                 cmd_learn)
-    p.add_argument("neutral", metavar="NEUTRAL", help="neutral take (.bvh, .json or .csv)")
-    p.add_argument("emotional", metavar="EMOTIONAL", help="emotional take of the same action")
+    p.add_argument("takes", nargs="+", metavar="NEUTRAL EMOTIONAL",
+                   help="a neutral take (.bvh, .json or .csv) and an emotional take of the same "
+                   "action; more pairs of the same emotion (other actions, other takes) are "
+                   "pooled, each feature shrunk toward no change where the pairs disagree")
     p.add_argument("-o", "--output", required=True, help="transform file to write (.json)")
     p.add_argument("--name", help="emotion name (default: the output file's stem)")
     p.add_argument("--description", default="", help="one-line description")
     p.add_argument("--attribution", default="", help="attribution text for the captures")
     p.add_argument("--license", default="", help="licence of the captures")
-    p.add_argument("--side", choices=("right", "left"), default="right",
-                   help="arm of a BVH skeleton to retarget (left is mirrored)")
+    p.add_argument("--side", type=_sides, default=("right",),
+                   help="arm of a BVH skeleton to retarget (left is mirrored); one for every "
+                   "pair, or comma-separated, one per pair")
     p.add_argument("--segment", choices=("speed", "extremum"), default="speed",
                    help="basic periods at wrist speed minima (default) or joint extrema")
     p.add_argument("--amplitude-source", choices=("mean", "longest"), default="mean",
                    help="amplitude ratio from the mean over periods (default) or the longest")
+    p.add_argument("--tempo-source", choices=("both", "take", "periods", "matched", "stroke"),
+                   default="both", help="how the tempo ratio is read: both (default: whole take "
+                   "and mean period), or stroke (time per DTW-matched stroke, free of "
+                   "repetitions), take, periods, matched")
     p.add_argument("--boundaries-neutral", type=_floats, default=None,
                    help="basic-period boundaries of the neutral take, seconds")
     p.add_argument("--boundaries-emotional", type=_floats, default=None,
                    help="basic-period boundaries of the emotional take, seconds")
+
+    p = command("tune", "adjust a learned emotion by hand (recorded in its provenance)",
+                cmd_tune)
+    p.add_argument("transform", metavar="TRANSFORM.json", help="the emotion to adjust")
+    p.add_argument("-o", "--output", required=True, help="tuned transform file (.json)")
+    p.add_argument("--tempo", type=float, default=1.0,
+                   help="pace factor: 1.2 is 20%% faster, 0.8 slower (default 1)")
+    p.add_argument("--amplitude", action="append", default=[], metavar="GROUP=FACTOR",
+                   help="swing factor of a joint group (sternum, shoulder, elbow, wrist, arm = "
+                   "shoulder+elbow+wrist, all); repeatable")
+    p.add_argument("--lean", default="", metavar="ANGLE",
+                   help="more forward chest lean, e.g. 3deg; negative is more upright")
+    # "--lean -3deg": let a negative angle with its unit be a value, not an option
+    p._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)(deg|rad)?$")
+    p.add_argument("--name", help="new emotion name (default: keep)")
+    p.add_argument("--description", help="new description (default: keep)")
 
     p = command("apply", "apply an emotion to a gesture and write the styled trajectory",
                 cmd_apply)
@@ -452,7 +657,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("build-emotions", "learn every shipped emotion from the dataset folder "
                 "(trajectories/emotions/recipes.json)", cmd_build_emotions)
     p.add_argument("--data", required=True, help="the Bandai Namco dataset folder")
-    p.add_argument("-o", "--output", help="folder to write (default: the built-in emotions)")
+    p.add_argument("-o", "--output", help="folder to write (default: trajectories/emotions of "
+                   "the styler checkout in the current folder, else of the one styler runs "
+                   "from)")
 
     p = command("evaluate", "the paper's experiment on captures, leave-one-content-out",
                 cmd_evaluate)
@@ -475,6 +682,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("fake-bus", "emulate the arm's Dynamixel servos on a pseudo-terminal "
                 "(prints its path first)", cmd_fake_bus)
     p.add_argument("rest", nargs=argparse.REMAINDER, help="see styler fake-bus --help")
+
+    _add_serve_command(command)
 
     p = command("servos", "Dynamixel servo utilities (real bus or styler fake-bus)", None)
     actions = p.add_subparsers(dest="action", metavar="ACTION", parser_class=Parser,
@@ -504,7 +713,8 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--hw", action="store_true", help="stream to the Dynamixel servos")
     p.add_argument("--record", metavar="OUT", help="render the simulated motion (.mp4 or .gif)")
     p.add_argument("--ghost", action="store_true", help="show the neutral motion as a ghost")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second of --record")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frames per second of --record (default 30)")
     p.add_argument("--view", action="store_true", help="open MuJoCo's interactive viewer")
     hw = p.add_argument_group("on the arm (--hw)")
     hw.add_argument("--port", default=None, help="serial port (default: the configuration's)")
@@ -519,6 +729,31 @@ def build_parser() -> argparse.ArgumentParser:
                     help="after the last frame: hold it or move to rest (default: config)")
     hw.add_argument("--torque-off-at-end", action="store_true", help="torque off when done")
     return parser
+
+
+def _add_serve_command(command) -> None:
+    p = command("serve", "run the performer: an HTTP and WebSocket API that plays gestures "
+                "live, in MuJoCo (--sim) or on the arm (--hw)", cmd_serve)
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true", help="MuJoCo in real time")
+    where.add_argument("--hw", action="store_true", help="the Dynamixel servos")
+    p.add_argument("--rate", metavar="HZ", type=float, default=100.0,
+                   help="goal rate of the control loop (default 100)")
+    p.add_argument("--http-host", metavar="HOST", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--http-port", metavar="N", type=int, default=8765,
+                   help="TCP port (default 8765)")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow an --http-host beyond this machine (the API has no login)")
+    p.add_argument("--log", default=None,
+                   help="write the goal sent and the position read, one JSON line per tick")
+    p.add_argument("--no-idle", action="store_true",
+                   help="no idle motion (breathing) between gestures")
+    hw = p.add_argument_group("on the arm (--hw)")
+    hw.add_argument("--port", default=None, help="serial port (default: the configuration's)")
+    hw.add_argument("--baud", type=int, default=None, help="bit/s (default: the configuration's)")
+    hw.add_argument("--config", default=None, help="arm configuration TOML (default "
+                    "hw/arm9.toml)")
 
 
 def _add_check_args(p: argparse.ArgumentParser) -> None:
@@ -560,9 +795,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (InputError, OSError) as e:
         if args.debug:
             raise
-        message = e.message if isinstance(e, InputError) else _os_message(e)
+        message = _named(e).message if isinstance(e, InputError) else _os_message(e)
         print(f"styler: error: {message}", file=sys.stderr)
         return 2
+
+
+def _named(e: InputError) -> InputError:
+    """The error with the option that set the parameter it names, where it came from one."""
+    if e.source is None and e.field in OPTIONS:
+        return InputError(e.problem, source=OPTIONS[e.field])
+    return e
 
 
 def _os_message(e: OSError) -> str:

@@ -4,17 +4,20 @@ the servos through the bus and its safety supervisor (`HwBackend`).
 A backend is opened once, told each tick's goal (rad) and answers with what it measured; a fault
 raises `BackendFault` after the backend has put the arm in its safe state; `safe_stop` does that
 at once (estop). Both start from a rested arm: the simulation lets the unpowered arm settle on
-its stops before the first goal, as a real arm rests between sessions.
+its stops before the first goal, as a real arm rests between sessions. With `log`, each writes
+one JSON line per tick: the goal sent and the position read.
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import json
+import termios
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import IO, Protocol
 
 import mujoco
 import numpy as np
@@ -23,6 +26,9 @@ from hw.bus import Bus, BusError
 from hw.config import ArmConfig, load_config
 from hw.stream import HEALTH_EVERY, _Fault, _state_message, _Supervisor
 from styler.robot.arm import Arm, load_arm
+
+PORT_ERRORS = (OSError, termios.error)
+"""What a lost port raises (pyserial's errors, or termios' from a flush of a dead pty)."""
 
 REST_SETTLE = 3.0
 """s of simulated time the unpowered simulated arm settles before the performer starts."""
@@ -54,8 +60,9 @@ class Backend(Protocol):
     def open(self) -> np.ndarray:
         """Connect and set up; returns the arm's present pose (rad)."""
 
-    def send(self, goal: np.ndarray) -> Feedback:
-        """Command this tick's goal (rad) and read back; raises BackendFault on a fault."""
+    def send(self, goal: np.ndarray, tick: int | None = None) -> Feedback:
+        """Command this tick's goal (rad) and read back; raises BackendFault on a fault.
+        `tick`, the caller's control tick (ticks skipped after an overrun show), is logged."""
 
     def safe_stop(self) -> str:
         """Put the arm in its safe state at once; returns a sentence saying which."""
@@ -70,9 +77,13 @@ class SimBackend:
 
     name = "sim"
 
-    def __init__(self, arm: Arm | None = None, rested: bool = True):
+    def __init__(self, arm: Arm | None = None, rested: bool = True, *,
+                 log: str | Path | None = None):
         self.arm = arm or load_arm()
         self.rested = rested
+        self.log_path = log
+        self._log: IO[str] | None = None
+        self.ticks = 0
         self.model = copy.copy(self.arm.model)
         self.data = mujoco.MjData(self.model)
         self._q, self._v = self.arm.qpos_index, self.arm.dof_index
@@ -94,10 +105,11 @@ class SimBackend:
             self.data.qvel[:] = 0.0
         pose = self.data.qpos[self._q].copy()
         self.data.ctrl[:] = pose
+        self._log = _open_log(self.log_path)
         self._clock = time.perf_counter()
         return pose
 
-    def send(self, goal: np.ndarray) -> Feedback:
+    def send(self, goal: np.ndarray, tick: int | None = None) -> Feedback:
         now = time.perf_counter()
         dt = float(self.model.opt.timestep)
         steps = min(int((now - self._clock) / dt), round(0.25 / dt))  # catch up, not forever
@@ -106,14 +118,20 @@ class SimBackend:
         self._clock += steps * dt if steps < round(0.25 / dt) else now - self._clock
         self.data.ctrl[:] = np.clip(goal, self.arm.lower, self.arm.upper)
         self._goal = self.data.ctrl.copy()
-        return Feedback(self.data.qpos[self._q].copy())
+        pose = self.data.qpos[self._q].copy()
+        if self._log is not None:
+            _write_log(self._log, self.ticks, tick, self._goal, pose)
+        self.ticks += 1
+        return Feedback(pose)
 
     def safe_stop(self) -> str:
         self.data.ctrl[:] = self.data.qpos[self._q]
         return "all servos holding position"
 
     def close(self) -> None:
-        pass
+        if self._log is not None:
+            self._log.close()
+            self._log = None
 
 
 class HwBackend:
@@ -125,15 +143,18 @@ class HwBackend:
     name = "hw"
 
     def __init__(self, port: str | None = None, *, config: str | Path | None = None,
-                 baud: int | None = None):
+                 baud: int | None = None, log: str | Path | None = None):
         self.config: ArmConfig = load_config(config)
         self.port, self.baud = port, baud
+        self.log_path = log
+        self._log: IO[str] | None = None
         self.bus: Bus | None = None
         self.supervisor: _Supervisor | None = None
         self.ticks = 0
         self.health: Feedback | None = None
 
     def open(self) -> np.ndarray:
+        self._log = _open_log(self.log_path)  # a bad path fails before the bus is touched
         self.bus = Bus(self.config, self.port, self.baud)
         self.bus.__enter__()
         self.supervisor = _Supervisor(self.bus, self.config,
@@ -142,15 +163,20 @@ class HwBackend:
         self.bus.arm_watchdog()
         return present
 
-    def send(self, goal: np.ndarray) -> Feedback:
+    def send(self, goal: np.ndarray, tick: int | None = None) -> Feedback:
         bus, sup = self.bus, self.supervisor
         try:
             sent = bus.write_goals(self.config.to_ticks(goal))
             reading = bus.read(health=self.ticks % HEALTH_EVERY == 0)
         except BusError as e:
             self._fail(_Fault(e.kind, e.message))
-        except OSError as e:  # the adapter is gone
-            raise BackendFault("port", f"serial port lost ({e})", "unknown") from None
+        except PORT_ERRORS as e:  # the adapter is gone
+            then = _state_message(bus, self.config, "unknown", (), (), ())
+            raise BackendFault("port", f"serial port lost ({e}); "
+                               f"{then.removeprefix('the port is lost; ')}", "unknown") from None
+        if self._log is not None:
+            _write_log(self._log, self.ticks, tick, sent, reading.ticks, reading.ok,
+                       reading.comm)
         self.ticks += 1
         _, fault = sup.feed(reading, sent)
         if fault is not None:
@@ -170,7 +196,7 @@ class HwBackend:
             else:
                 bus.hold(exclude=fault.dead, last=self.supervisor.last)
                 state = "hold"
-        except (BusError, OSError):
+        except (BusError, *PORT_ERRORS):
             state = "unknown"
         text = _state_message(bus, self.config, state, fault.dead, (), ())
         raise BackendFault(fault.kind, f"{fault.what}; {text}", state) from None
@@ -178,12 +204,36 @@ class HwBackend:
     def safe_stop(self) -> str:
         try:
             state = self.bus.safe_stop(last=self.supervisor.last)
-        except (BusError, OSError):
+        except (BusError, *PORT_ERRORS):
             state = "unknown"
         return _state_message(self.bus, self.config, state, (), (), ())
 
     def close(self) -> None:
         if self.bus is not None:
-            with contextlib.suppress(BusError, OSError):
+            with contextlib.suppress(BusError, *PORT_ERRORS):
                 self.bus.__exit__(None, None, None)
             self.bus = None
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+
+def _open_log(path: str | Path | None) -> IO[str] | None:
+    """The per-tick log (line-buffered: a reader sees each tick as it is written)."""
+    return None if path is None else open(path, "w", encoding="utf-8", buffering=1)
+
+
+def _write_log(log: IO[str], cycle: int, tick: int | None, goal: np.ndarray,
+               present: np.ndarray, ok: np.ndarray | None = None,
+               comm: str | None = None) -> None:
+    """One JSON line: the cycle (sends so far), the caller's control tick, wall time, the goal
+    sent and the position read (None: unread); position register ticks on the bus, radians
+    in the simulation."""
+    cast = int if goal.dtype.kind in "iu" else float
+    line = {"cycle": cycle, "tick": tick, "wall": round(time.time(), 6),
+            "goal": [cast(v) for v in goal],
+            "present": [cast(v) if ok is None or ok[k] else None
+                        for k, v in enumerate(present)]}
+    if comm is not None:
+        line["comm"] = comm
+    log.write(json.dumps(line) + "\n")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import queue
+import sys
 import threading
 import time
 from collections import deque
@@ -55,12 +56,20 @@ STOP_TIME = 0.5
 ENTRY_SPEED = 1.0
 """rad/s: the fastest joint of an entry bridge (calm; well below every servo's limit)."""
 
+OVERSHOOT = 1.1
+"""Factor on a joint's speed at a bridge's ends that the bridge may reach (see `_entry`)."""
+
 RANGE_SLACK = 0.01
 """rad outside its range a rested joint may read (on its hard stop) and still be entered from
 the range's edge."""
 
 PLANNER_WAKE = 0.02
 """s between the planner's looks at the plan when nothing asks it."""
+
+SWITCH_INTERVAL = 0.0005
+"""s, the interpreter's thread switch interval while a performer runs (Python's default is
+5 ms): the loop waits that long for the GIL while planning runs Python code, past the bus's
+reply timeout (10 ms on a pty) after a few waits, and past the period's jitter budget."""
 
 
 @dataclass(eq=False)
@@ -77,6 +86,16 @@ class Segment:
     def end(self) -> int:
         """First tick after the segment."""
         return self.start + len(self.goals)
+
+
+@dataclass
+class GoalStats:
+    """Figures of the goals the loop has sent (see `Performer._count`)."""
+
+    max_step: np.ndarray  # rad per tick, per joint
+    outside: int = 0  # goals with a joint outside its range
+    ticks: int = 0
+    last: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -130,18 +149,24 @@ class Performer:
         self._events: queue.SimpleQueue = queue.SimpleQueue()
         self._wake = threading.Event()
         self._running = False
+        self._closed = False  # the event dispatcher runs until close()
         self._fault: BackendFault | None = None
         self._pose = np.full(len(JOINTS), np.nan)
         self._velocity = np.zeros(len(JOINTS))
+        # per-joint heat (styler.physics.heat) the next check starts from: the arm has rested
+        # unpowered, so cold; then the end of each committed segment (an interim estimate)
+        self._heat = np.zeros(len(JOINTS))
         self._t0 = 0.0
         self._threads: list[threading.Thread] = []
         self.periods: deque[float] = deque(maxlen=100_000)  # measured loop periods, s
+        self.stats = GoalStats(np.zeros(len(JOINTS)))
         self.stopped = threading.Event()  # set when the loop has ended
 
     # ---- lifecycle ----------------------------------------------------------------------
 
     def start(self) -> Performer:
         """Open the backend (from a rested arm: its present pose) and start the loop."""
+        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
         present = self.backend.open()
         self._hold = np.clip(present, self.arm.lower, self.arm.upper)
         self._pose = present
@@ -163,6 +188,7 @@ class Performer:
     def close(self) -> None:
         """End the loop (the arm holds its last goal) and release the backend."""
         self._running = False
+        self._closed = True
         self._wake.set()
         for thread in self._threads:
             if thread is not threading.current_thread():
@@ -264,10 +290,12 @@ class Performer:
         """The backend's safe state at once (hold or torque off); the performer ends."""
         with self._lock:
             self._running = False
+        self.stopped.wait(1.0)  # the loop's last send is over: the bus is free for the stop
+        with self._lock:
             state = self.backend.safe_stop()
-            self._plan.clear()
-            for handle in [*self._pending, *([self._playing] if self._playing else [])]:
+            for handle in self._unfinished():
                 self._end(handle, "cancelled", "emergency stop")
+            self._plan.clear()
             self._pending.clear()
             self._emit("stopped", None, state=state, emergency=True)
         return state
@@ -385,8 +413,10 @@ class Performer:
         end = state_at(body, 0, self.rate)
         if np.max(np.abs(start - end)) < 1e-6:
             return Trajectory(np.array([0.0, 1.0 / self.rate]), np.stack([end[0], end[0]]))
-        limit = np.minimum(np.maximum.reduce([self._speed_limit, np.abs(start[1]),
-                                               np.abs(end[1])]), self._servo_speed)
+        # calm, or a joint's own speed at either end if faster, with OVERSHOOT headroom: one
+        # accelerating at the splice speeds up a little more before it can slow down
+        ends = np.maximum(np.abs(start[1]), np.abs(end[1]))
+        limit = np.minimum(np.maximum(self._speed_limit, OVERSHOOT * ends), self._servo_speed)
         duration = bridge_duration(start, end, limit, max(blend, 2.0 / self.rate))
         return bridge(start, end, duration, self.rate)
 
@@ -401,15 +431,25 @@ class Performer:
         goals = np.vstack([self._samples(entry)[:-1], body])
         motion = Trajectory(np.arange(len(goals)) / self.rate, goals)
         return check(motion, self.arm, limits=CheckLimits(
-            **{**self.limits.__dict__, "margin": 0.0}))
+            **{**self.limits.__dict__, "margin": 0.0}), heat_start=self._heat)
 
     def _commit_next(self, cut_in: bool = False) -> None:
-        """Commit the next pending performance: at once (cut-in) or when the plan ends."""
+        """Commit the next pending performance: at once (cut-in) or when the plan ends. A plan
+        that missed its splice tick (planning outlasted the lead) or found the plan changed is
+        made again at once, further ahead, keeping its policy."""
+        lead = self.lead_ticks
+        while (late := self._try_commit(cut_in, lead)) and self._running:
+            lead = 2 * lead + late
+
+    def _try_commit(self, cut_in: bool, lead: int) -> int | None:
+        """One try of `_commit_next` splicing `lead` ticks ahead; the ticks planning took if
+        it must be tried again, else None."""
         with self._lock:
             if not self._pending:
                 return
             handle = self._pending[0]
-            splice = self._tick + self.lead_ticks
+            planned_at = self._tick
+            splice = self._tick + lead
             if not cut_in:
                 gesture_end = max((s.end for s in self._plan if s.kind != "idle"),
                                   default=0)
@@ -431,7 +471,9 @@ class Performer:
             if not self._accept(handle, prepared):
                 return
         body = self._samples(prepared.playable)
-        blend_time = handle.blend if cut_in else 0.0
+        # a queued gesture blends too: it may cut the idle motion mid-breath, and the
+        # shortest bridge within the speed limits can need any acceleration (torque)
+        blend_time = handle.blend
         if handle.reason == "restyled":  # join the new styling a blend after where it had got
             skip = round(handle._progress * len(body) + blend_time * self.rate)
             body = body[min(len(body) - 2, skip):]
@@ -452,11 +494,9 @@ class Performer:
                 self._refuse(handle, "infeasible", "its entry from the present motion is not "
                              "feasible", report)
                 return
-            if splice < self._tick + 1:  # planning took longer than the lead: plan again
-                self._wake.set()
-                return
-            if np.max(np.abs(self._splice_state(splice) - state)) > 1e-9:
-                return  # the plan changed under us: the planner tries again
+            if splice < self._tick + 1 or np.max(np.abs(self._splice_state(splice) - state)) \
+                    > 1e-9:  # planning took longer than the lead, or the plan changed under us
+                return max(1, self._tick - planned_at)
             self._pending.remove(handle)
             for seg in self._plan:  # what the cut-in replaces
                 other = seg.performance
@@ -471,11 +511,13 @@ class Performer:
             offset = len(entry_goals)
             events = [] if handle.reason == "restyled" else [(0, {"event": "started"})]
             handle.reason = ""
-            events += [(offset + round(m["t"] * self.rate), {"event": "marker", **m})
+            events += [(offset + round(m["t"] * self.rate),  # "t" of the event: when it passed
+                        {"event": "marker", "name": m["name"], "at": m["t"]})
                        for m in handle.markers]
             events.append((offset + len(body) - 1, {"event": "done"}))
             self._plan.append(Segment("gesture", splice, np.vstack([entry_goals, body]),
                                       handle, events))
+            self._heat = np.array([j.heat_end for j in report.joints])
             self._idle_paused = False
 
     def _restyle(self, handle: Performance) -> None:
@@ -519,9 +561,11 @@ class Performer:
                 with self._lock:
                     remaining = (max((s.end for s in self._plan), default=0) - self._tick) \
                         / self.rate
+                    busy = (max((s.end for s in self._plan if s.kind != "idle"), default=0)
+                            - self._tick) / self.rate  # a queued gesture cuts the idle motion
                     pending = bool(self._pending)
                     idle = self.idle_enabled and not self._idle_paused
-                if pending and remaining < HORIZON:
+                if pending and busy < HORIZON:
                     self._commit_next()
                 elif idle and remaining < HORIZON:
                     self._commit_idle()
@@ -551,6 +595,8 @@ class Performer:
                 return
             goals = np.vstack([self._samples(entry)[:-1], body])
             self._plan.append(Segment("idle", splice, goals))
+            if report is not None:
+                self._heat = np.array([j.heat_end for j in report.joints])
 
     # ---- the control loop -----------------------------------------------------------------
 
@@ -571,8 +617,9 @@ class Performer:
                 tick = self._tick
                 goal, events = self._goal(tick)
                 self._tick = tick + 1 + late  # an overrun skips ticks: the plan stays on time
+            self._count(goal)
             try:
-                feedback = self.backend.send(goal)
+                feedback = self.backend.send(goal, tick)
             except BackendFault as fault:
                 self._on_fault(fault)
                 break
@@ -588,18 +635,34 @@ class Performer:
             next_time += dt
         self.stopped.set()
 
+    def _count(self, goal: np.ndarray) -> None:
+        """Keep the goal stream's figures: largest per-tick step per joint, goals outside the
+        joint ranges (the backends clamp them at the wire; a correct plan has none)."""
+        stats = self.stats
+        if stats.last is not None:
+            np.maximum(stats.max_step, np.abs(goal - stats.last), out=stats.max_step)
+        stats.outside += int(np.any((goal < self.arm.lower - 1e-9)
+                                    | (goal > self.arm.upper + 1e-9)))
+        stats.ticks += 1
+        stats.last = goal
+
     def _goal(self, tick: int) -> tuple[np.ndarray, list]:
         """This tick's goal and the events due (lock held): drops finished segments."""
         events = []
+        # each event goes out once, at its tick or, when an overrun skipped that tick, at the
+        # first tick after it; emitted events leave the segment
         while self._plan and self._plan[0].end <= tick:
             done = self._plan.popleft()
-            events += [(done.performance, e) for k, e in done.events if done.start + k >= tick]
+            events += [(done.performance, {**e, "tick": tick}) for _, e in done.events]
+            done.events = []
             self._hold = done.goals[-1]
         if not self._plan or self._plan[0].start > tick:
             return self._hold, events
         seg = self._plan[0]
         k = tick - seg.start
-        events += [(seg.performance, e) for j, e in seg.events if j == k]
+        if any(j <= k for j, _ in seg.events):
+            events += [(seg.performance, {**e, "tick": tick}) for j, e in seg.events if j <= k]
+            seg.events = [(j, e) for j, e in seg.events if j > k]
         return seg.goals[k], events
 
     def _on_event(self, handle: Performance | None, event: dict[str, Any]) -> None:
@@ -628,11 +691,16 @@ class Performer:
                 extra["refusal"] = handle.refusal
             self._emit(state, handle, **extra)
 
+    def _unfinished(self) -> list[Performance]:
+        """Every performance not ended: waiting, committed to the plan, playing (lock held)."""
+        committed = [s.performance for s in self._plan if s.performance is not None]
+        return [*self._pending, *committed, *([self._playing] if self._playing else [])]
+
     def _on_fault(self, fault: BackendFault) -> None:
         with self._lock:
             self._running = False
             self._fault = fault
-            for handle in [*self._pending, *([self._playing] if self._playing else [])]:
+            for handle in self._unfinished():
                 self._end(handle, "failed", fault.message)
             self._pending.clear()
             self._plan.clear()
@@ -642,14 +710,15 @@ class Performer:
 
     # ---- events -------------------------------------------------------------------------
 
-    def _emit(self, kind: str, handle: Performance | None, **extra: Any) -> None:
+    def _emit(self, kind: str, handle: Performance | None, /, **extra: Any) -> None:
+        # positional-only: a fault event carries a "kind" of its own
         event = {"event": kind, "id": handle.id if handle else None, "t": round(self.now, 4),
                  **extra}
         self._events.put(event)
 
     def _dispatch(self) -> None:
         """Hands events to the subscribers off the loop's thread."""
-        while self._running or not self._events.empty():
+        while not self._closed or not self._events.empty():
             try:
                 event = self._events.get(timeout=0.1)
             except queue.Empty:

@@ -1,0 +1,147 @@
+"""A soak of `styler serve --hw` on the fake bus: random gestures, emotions, moods, cut-ins and
+stops for a while; prints what went wrong (nothing, one hopes) and the figures, asserts nothing.
+
+Checked from the per-tick goal log and the events: no fault; no goal outside the joint limits;
+no jump (every per-tick goal change within the servo's no-load speed); the memory of the server
+(RSS) over time; how many performances ended in each state.
+Run: python benchmarks/soak.py [--minutes 10] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import tempfile
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from performer import free_port, get, post, wait_for_server
+from websockets.sync.client import connect
+
+from hw.config import load_config
+from hw.units import TICKS_PER_RAD
+
+GESTURES = ["beckon", "bow", "cheer", "drink", "knock", "offer", "point", "think", "wave"]
+EMOTIONS = [None, "angry", "sad", "happy", "tired", "proud", "excited", "angry@0.6+tired@0.4"]
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    rng = random.Random(args.seed)
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    tmp = Path(tempfile.mkdtemp(prefix="styler-soak-"))
+    bus = subprocess.Popen(["styler", "fake-bus"], stdout=subprocess.PIPE, text=True, env=env)
+    pty = bus.stdout.readline().strip()
+    time.sleep(3.0)  # the unpowered arm rests on its stops
+    port, log = free_port(), tmp / "goals.jsonl"
+    serve = subprocess.Popen(["styler", "serve", "--hw", "--port", pty, "--http-port", str(port),
+                              "--log", str(log)], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, env=env)
+    url = f"http://127.0.0.1:{port}"
+    states: Counter = Counter()
+    faults: list[dict] = []
+    memory: list[tuple[float, float]] = []
+    requests = Counter()
+    try:
+        wait_for_server(url, serve)
+        ws = connect(f"ws://127.0.0.1:{port}/events")
+        done = threading.Event()
+
+        def listen() -> None:
+            while not done.is_set():
+                try:
+                    event = json.loads(ws.recv(timeout=0.5))
+                except TimeoutError:
+                    continue
+                except Exception:
+                    return
+                if event["event"] in ("done", "cancelled", "refused", "failed"):
+                    states[event["event"]] += 1
+                if event["event"] == "fault":
+                    faults.append(event)
+
+        threading.Thread(target=listen, daemon=True).start()
+        t0 = time.monotonic()
+        next_memory = t0
+        while time.monotonic() - t0 < args.minutes * 60 and not faults:
+            if time.monotonic() >= next_memory:
+                memory.append((time.monotonic() - t0, rss_mb(serve.pid)))
+                next_memory += 30.0
+            r = rng.random()
+            if r < 0.6:
+                body = {"gesture": rng.choice(GESTURES),
+                        "when": rng.choice(["queue", "queue", "now", "if_idle"]),
+                        "blend": rng.choice([0.2, 0.3, 0.6])}
+                emotion = rng.choice(EMOTIONS)
+                if emotion:
+                    body["emotion"] = emotion
+                    body["intensity"] = rng.choice([0.5, 1.0, 1.3])
+                post(url + "/perform", body)
+                requests["perform"] += 1
+            elif r < 0.8:
+                post(url + "/mood", {"emotion": rng.choice(EMOTIONS), "intensity": 1.0,
+                                     "ramp": rng.choice([0.0, 1.0, 3.0])})
+                requests["mood"] += 1
+            elif r < 0.9:
+                post(url + "/stop")
+                requests["stop"] += 1
+            else:
+                get(url + "/state")
+                requests["state"] += 1
+            time.sleep(rng.uniform(0.2, 3.0))
+        memory.append((time.monotonic() - t0, rss_mb(serve.pid)))
+        done.set()
+        ws.close()
+    finally:
+        serve.send_signal(signal.SIGINT)
+        try:
+            serve.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            serve.kill()
+        bus.send_signal(signal.SIGINT)
+        bus.wait(timeout=10)
+
+    config = load_config()
+    lo, hi = config.limit_ticks()
+    speed = np.array([j.servo.no_load_speed for j in config.joints])
+    goals, ticks = [], []
+    for line in log.read_text().splitlines():
+        doc = json.loads(line)
+        if "goal" in doc:
+            goals.append(doc["goal"])
+            ticks.append(doc["tick"])
+    goals, ticks = np.array(goals), np.array(ticks)
+    outside = int(np.count_nonzero((goals < lo) | (goals > hi)))
+    step = np.abs(np.diff(goals, axis=0)) / np.maximum(np.diff(ticks), 1)[:, None]
+    limit = speed / 100.0 * TICKS_PER_RAD  # ticks per 10 ms tick at no-load speed
+    jumps = int(np.count_nonzero(step > limit))
+    worst = float(np.max(step / limit)) if len(step) else float("nan")
+    print(f"soak: {args.minutes:g} min, requests {dict(requests)}, performances ended "
+          f"{dict(states)}")
+    print(f"faults: {len(faults)} {faults[:1]}")
+    print(f"goals: {len(goals)} ticks, {outside} values outside the joint limits, {jumps} "
+          f"per-tick steps faster than no-load speed (largest step {worst:.2f} of it)")
+    print("server RSS (MB) over time: " + ", ".join(f"{t:.0f}s {m:.0f}" for t, m in memory))
+    if len(memory) > 2:
+        print(f"memory growth from the first sample: {memory[-1][1] - memory[1][1]:+.1f} MB")
+
+
+if __name__ == "__main__":
+    main()
