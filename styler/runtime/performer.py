@@ -25,7 +25,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
 
@@ -37,6 +37,7 @@ from styler.library.prepare import Prepared, prepare
 from styler.motion.trajectory import Trajectory
 from styler.motion.transition import at_rest, bridge, bridge_duration, state_at
 from styler.physics.check import CheckLimits, Report, check
+from styler.physics.heat import TIME_CONSTANT
 from styler.robot.arm import JOINTS, Arm, load_arm
 from styler.runtime.backends import Backend, BackendFault
 from styler.runtime.idle import breath
@@ -62,6 +63,16 @@ OVERSHOOT = 1.1
 RANGE_SLACK = 0.01
 """rad outside its range a rested joint may read (on its hard stop) and still be entered from
 the range's edge."""
+
+PLANNING_MARGIN = 1.3
+"""A cut-in splices this many times the recent planning time ahead (at least LEAD)."""
+
+ENTRY_TRIES, ENTRY_GROWTH = 4, 1.8
+"""An entry whose check fails within the bridge is tried again this many times in all, each
+bridge this many times longer (a bridge's speed limit does not bound its torques)."""
+
+JOIN = 1.0
+"""s of a gesture after its entry that the segment check simulates (see `_checked`)."""
 
 PLANNER_WAKE = 0.02
 """s between the planner's looks at the plan when nothing asks it."""
@@ -160,6 +171,8 @@ class Performer:
         self._threads: list[threading.Thread] = []
         self.periods: deque[float] = deque(maxlen=100_000)  # measured loop periods, s
         self.stats = GoalStats(np.zeros(len(JOINTS)))
+        self._planning = LEAD  # s, recent planning time of a commit (moving average)
+        self._mood_cache: dict[tuple, Prepared] = {}
         self.stopped = threading.Event()  # set when the loop has ended
 
     # ---- lifecycle ----------------------------------------------------------------------
@@ -222,10 +235,12 @@ class Performer:
         handle = Performance(gesture, emotion or "", 1.0 if intensity is None else intensity,
                              when, float(blend))
         handle._cancel = self.cancel
-        if emotion is not None:  # its own emotion: style and check now, the caller waits
-            prepared = self._prepared(gesture, emotion, handle.intensity)
-            if not self._accept(handle, prepared):
-                return handle
+        # style and check now (the caller waits): duration and markers are known at once, an
+        # infeasible gesture is refused at once; a mood-styled one is styled again when it
+        # starts if the mood has changed by then
+        prepared, _ = self._styled(handle, self.now)
+        if not self._accept(handle, prepared):
+            return handle
         with self._lock:
             if when == "if_idle" and (self._playing is not None or self._pending):
                 self._refuse(handle, "busy", "something is playing (when=if_idle)")
@@ -347,6 +362,22 @@ class Performer:
         return prepare(self.library.gesture(gesture), self.library.blend(emotion), intensity,
                        fix=True, limits=self.limits, arm=self.arm)
 
+    def _styled(self, handle: Performance, at: float) -> tuple[Prepared, str]:
+        """The handle's gesture styled, checked and repaired (cached): by its own emotion, or
+        by the mood at performer time `at` (then also the mood's name)."""
+        if handle.emotion and not handle.emotion.startswith("mood:"):
+            return self._prepared(handle.gesture, handle.emotion, handle.intensity), ""
+        blend, name = self._mood_blend(at)
+        key = (handle.gesture, blend.name, handle.intensity)
+        cached = self._mood_cache.get(key)
+        if cached is None:
+            cached = prepare(self.library.gesture(handle.gesture), blend, handle.intensity,
+                             fix=True, limits=self.limits, arm=self.arm)
+            self._mood_cache[key] = cached
+            if len(self._mood_cache) > 64:
+                self._mood_cache.pop(next(iter(self._mood_cache)))
+        return cached, name
+
     def _accept(self, handle: Performance, prepared: Prepared) -> bool:
         """Fill in duration and markers, or refuse an infeasible gesture."""
         if prepared.playable is None:
@@ -416,8 +447,12 @@ class Performer:
         # calm, or a joint's own speed at either end if faster, with OVERSHOOT headroom: one
         # accelerating at the splice speeds up a little more before it can slow down
         ends = np.maximum(np.abs(start[1]), np.abs(end[1]))
-        limit = np.minimum(np.maximum(self._speed_limit, OVERSHOOT * ends), self._servo_speed)
-        duration = bridge_duration(start, end, limit, max(blend, 2.0 / self.rate))
+        calm = np.minimum(np.maximum(self._speed_limit, OVERSHOOT * ends), self._servo_speed)
+        shortest = max(blend, 2.0 / self.rate)
+        try:
+            duration = bridge_duration(start, end, calm, shortest)
+        except ValueError:  # still accelerating hard at the splice: the servos' own limit
+            duration = bridge_duration(start, end, self._servo_speed, shortest)
         return bridge(start, end, duration, self.rate)
 
     def _samples(self, motion: Trajectory) -> np.ndarray:
@@ -426,19 +461,43 @@ class Performer:
         t = np.minimum(np.arange(n) / self.rate, motion.duration)
         return motion.at(motion.times[0] + t)
 
-    def _checked(self, entry: Trajectory, body: np.ndarray) -> Report:
-        """The physics check of a segment as it will be streamed (entry, then body)."""
+    def _checked(self, entry: Trajectory, body: np.ndarray, prepared: Report) -> Report:
+        """The physics check of a segment as it will be streamed: the entry and the first JOIN
+        s of the body checked in full (simulated servos included), heat from the session's
+        estimate; the rest of the body was checked when it was prepared (`prepared`), and its
+        heat is bounded from that check: heat is linear in its start, so starting warmer by
+        Δ adds at most Δ. When that bound does not hold, the whole segment's path is checked.
+        The report's heat_end bounds the segment's end heat."""
         goals = np.vstack([self._samples(entry)[:-1], body])
-        motion = Trajectory(np.arange(len(goals)) / self.rate, goals)
-        return check(motion, self.arm, limits=CheckLimits(
-            **{**self.limits.__dict__, "margin": 0.0}), heat_start=self._heat)
+        times = np.arange(len(goals)) / self.rate
+        limits = replace(self.limits, margin=0.0)
+        n = min(len(goals), len(entry) + round(JOIN * self.rate))
+        join = check(Trajectory(times[:n], goals[:n]), self.arm,
+                     limits=replace(limits, heat_after="none"), heat_start=self._heat)
+        if not join.feasible or n == len(goals):
+            return join
+        extra = np.array([j.heat_end for j in join.joints])  # the body started at ≥ 0
+        bound = np.array([j.heat for j in prepared.joints]) + extra
+        if np.all(bound <= 1.0):
+            decay = np.exp(-(times[-1] - times[n - 1]) / TIME_CONSTANT)
+            end = np.array([j.heat_end for j in prepared.joints]) + extra * decay
+            return replace(join, duration=float(times[-1]), joints=tuple(
+                replace(j, heat=float(b), heat_end=float(e))
+                for j, b, e in zip(join.joints, bound, end, strict=True)))
+        return check(Trajectory(times, goals), self.arm, limits=replace(limits, simulate=False),
+                     heat_start=self._heat)
 
     def _commit_next(self, cut_in: bool = False) -> None:
         """Commit the next pending performance: at once (cut-in) or when the plan ends. A plan
         that missed its splice tick (planning outlasted the lead) or found the plan changed is
         made again at once, further ahead, keeping its policy."""
-        lead = self.lead_ticks
-        while (late := self._try_commit(cut_in, lead)) and self._running:
+        lead = max(self.lead_ticks, math.ceil(PLANNING_MARGIN * self._planning * self.rate))
+        while self._running:
+            began = time.perf_counter()
+            late = self._try_commit(cut_in, lead)
+            self._planning = 0.8 * self._planning + 0.2 * (time.perf_counter() - began)
+            if not late:
+                return
             lead = 2 * lead + late
 
     def _try_commit(self, cut_in: bool, lead: int) -> int | None:
@@ -454,15 +513,8 @@ class Performer:
                 gesture_end = max((s.end for s in self._plan if s.kind != "idle"),
                                   default=0)
                 splice = max(splice, gesture_end)
-            emotion = handle.emotion
-            mood_name = ""
             state = self._splice_state(splice)
-        if emotion:
-            prepared = self._prepared(handle.gesture, emotion, handle.intensity)
-        else:
-            blend, mood_name = self._mood_blend(self.now + HORIZON)
-            prepared = prepare(self.library.gesture(handle.gesture), blend,
-                               handle.intensity, fix=True, limits=self.limits, arm=self.arm)
+        prepared, mood_name = self._styled(handle, self.now + HORIZON)
         with self._lock:
             if handle not in self._pending:
                 return  # cancelled meanwhile
@@ -477,15 +529,20 @@ class Performer:
         if handle.reason == "restyled":  # join the new styling a blend after where it had got
             skip = round(handle._progress * len(body) + blend_time * self.rate)
             body = body[min(len(body) - 2, skip):]
-        try:
-            entry = self._entry(state, body, blend_time)
-        except ValueError as e:
-            with self._lock:
-                if handle in self._pending:
-                    self._pending.remove(handle)
-                    self._refuse(handle, "infeasible", f"no entry from the present motion: {e}")
-            return
-        report = self._checked(entry, body)
+        for _ in range(ENTRY_TRIES):  # a bridge too brisk for the torques: a longer one
+            try:
+                entry = self._entry(state, body, blend_time)
+            except ValueError as e:
+                with self._lock:
+                    if handle in self._pending:
+                        self._pending.remove(handle)
+                        self._refuse(handle, "infeasible",
+                                     f"no entry from the present motion: {e}")
+                return
+            report = self._checked(entry, body, prepared.report)
+            if report.feasible or not any(v.time <= entry.duration for v in report.violations):
+                break
+            blend_time = ENTRY_GROWTH * max(blend_time, entry.duration)
         with self._lock:
             if handle not in self._pending:
                 return
@@ -574,10 +631,15 @@ class Performer:
 
     def _commit_idle(self) -> None:
         blend, _ = self._mood_blend(self.now + HORIZON)
-        breath_motion = _styled_breath(self, blend)
-        if breath_motion is None:
+        key = ("breath", blend.name, 1.0)
+        prepared = self._mood_cache.get(key)
+        if prepared is None:
+            prepared = prepare(breath(self.arm, self.rate), blend, 1.0, fix=True,
+                               limits=self.limits, arm=self.arm)
+            self._mood_cache[key] = prepared
+        if prepared.playable is None:
             return
-        body = self._samples(breath_motion)
+        body = self._samples(prepared.playable)
         with self._lock:
             if self._pending:
                 return
@@ -585,8 +647,8 @@ class Performer:
                          max((s.end for s in self._plan), default=0))
             state = self._splice_state(splice)
         entry = self._entry(state, body, 0.5)
-        report = self._checked(entry, body) if len(entry) > 2 else None
-        if report is not None and not report.feasible:
+        report = self._checked(entry, body, prepared.report)
+        if not report.feasible:
             return
         with self._lock:
             if self._pending or splice < self._tick + 1:
@@ -595,8 +657,7 @@ class Performer:
                 return
             goals = np.vstack([self._samples(entry)[:-1], body])
             self._plan.append(Segment("idle", splice, goals))
-            if report is not None:
-                self._heat = np.array([j.heat_end for j in report.joints])
+            self._heat = np.array([j.heat_end for j in report.joints])
 
     # ---- the control loop -----------------------------------------------------------------
 
@@ -733,20 +794,6 @@ def markers(motion: Trajectory) -> list[tuple[str, float]]:
     """A styled gesture's named instants (s from its start), from its metadata."""
     t0 = float(motion.times[0])
     return [(str(name), float(t) - t0) for name, t in motion.metadata.get("markers", ())]
-
-
-def _styled_breath(performer: Performer, blend: Blend) -> Trajectory | None:
-    """One breath styled by the mood, checked (cached per mood); None if infeasible."""
-    key = blend.name
-    cache: dict[str, Trajectory | None] = performer.__dict__.setdefault("_breaths", {})
-    if key not in cache:
-        neutral = breath(performer.arm, performer.rate)
-        prepared = prepare(neutral, blend, 1.0, fix=True, limits=performer.limits,
-                           arm=performer.arm)
-        cache[key] = prepared.playable
-        if len(cache) > 64:
-            cache.pop(next(iter(cache)))
-    return cache[key]
 
 
 def _sleep_until(deadline: float, spin: float = 0.0005) -> None:
