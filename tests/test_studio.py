@@ -30,7 +30,6 @@ REPO = Path(__file__).resolve().parents[1]
 WAIT = 90.0
 """s before a wait for a state gives up (a hang guard on a loaded machine, not a timing)."""
 WAIT_MS = WAIT * 1000
-IDLE = ("--no-idle",)
 """Options of every server the tests start (see `Server`)."""
 
 if not Path(CHROMIUM).exists() and not os.environ.get("CI"):
@@ -85,18 +84,14 @@ def wait_until(condition, what: str, proc: subprocess.Popen | None = None):
 
 
 class Server:
-    """`styler serve --sim --http-port P` in another process, once it answers /state.
-
-    IDLE: today the performer refuses a gesture's entry from the idle breathing at some
-    phases ("its entry from the present motion is not feasible", sternum_flex torque at the
-    entry's start), a performer matter (issue 10); until it is fixed the studio's tests run
-    the server with --no-idle so that they test the page."""
+    """`styler serve --sim --http-port P` in another process (idle breathing on, as a user
+    runs it), once it answers /state."""
 
     def __init__(self, *args: str):
         self.url = f"http://127.0.0.1:{free_port()}"
         env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "styler.cli", "serve", "--sim", *IDLE, *args, "--http-port",
+            [sys.executable, "-m", "styler.cli", "serve", "--sim", *args, "--http-port",
              self.url.rsplit(":", 1)[1]], cwd=REPO, env=env, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True)
         wait_until(lambda: get(self.url + "/state")[0] == 200, "answer to GET /state",
