@@ -1,12 +1,17 @@
 """Styling speed: learn and apply time per clip, and frames styled per second.
 
 Run: python benchmarks/style.py [--data ../shared/data/bandai]
-Prints figures and ratios; asserts nothing. Aim: styling >= 10,000x faster than real time.
+Prints figures and ratios; asserts nothing. Aims (issue 12): a 10 s gesture at 100 Hz styled in
+at most 2 ms (median, 5,000x real time), learning from ten pairs in at most 2 s. "warm" is the
+library's case, a gesture styled again (with another emotion or intensity): its analysis (wrist
+path, periods) is kept; "cold" clears it first. The machine's load average is printed: on a
+shared machine the figures are upper bounds.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -17,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from conftest import keyed_motion
 
 from styler.robot.arm import load_arm
+from styler.style import transform as transform_module
 from styler.style.transform import learn, style
 
 
@@ -28,6 +34,24 @@ def best(fn, repeat: int = 5) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
+
+
+def median(fn, repeat: int = 200) -> float:
+    """Median wall time of `repeat` calls, seconds."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def cold(fn):
+    """`fn` with the kept analyses of neutral motions cleared first."""
+    def run():
+        transform_module._ANALYSES.clear()
+        return fn()
+    return run
 
 
 def gesture_10s():
@@ -50,14 +74,23 @@ def main() -> None:
     g = gesture_10s()
     slower = g.replace(times=g.times * 1.3)
     t_learn_syn = best(lambda: learn(g, slower, name="b", arm=arm))
+    pairs = [(g, g.replace(times=g.times * (0.7 + 0.07 * k))) for k in range(10)]
+    t_learn_10 = best(lambda: learn(pairs, name="ten", arm=arm), 3)
     transform = learn(g, slower, name="b", arm=arm)
-    t_apply = best(lambda: style(g, transform, arm=arm))
-    fps = len(g) / t_apply
-    print(f"synthetic 10 s, 100 Hz gesture ({len(g)} frames)")
+    style(g, transform, arm=arm)
+    t_warm = median(lambda: style(g, transform, arm=arm))
+    t_cold = median(cold(lambda: style(g, transform, arm=arm)), 100)
+    t_best = best(lambda: style(g, transform, arm=arm), 50)
+    fps = len(g) / t_warm
+    print(f"synthetic 10 s, 100 Hz gesture ({len(g)} frames); load average "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"  learn (pair of 10 s takes): {t_learn_syn * 1e3:8.2f} ms")
-    print(f"  apply (style):              {t_apply * 1e3:8.2f} ms")
+    print(f"  learn (ten pairs, pooled):  {t_learn_10 * 1e3:8.2f} ms  (aim <= 2000 ms)")
+    print(f"  apply, median warm:         {t_warm * 1e3:8.2f} ms  (aim <= 2 ms; best "
+          f"{t_best * 1e3:.2f} ms)")
+    print(f"  apply, median cold:         {t_cold * 1e3:8.2f} ms")
     print(f"  frames styled per second:   {fps:10.0f}")
-    print(f"  faster than real time:      {g.duration / t_apply:10.0f}x  (aim >= 10000x)")
+    print(f"  faster than real time:      {g.duration / t_warm:10.0f}x  (aim >= 5000x)")
     if args.data:
         from styler.motion.mocap import import_bvh
 

@@ -196,10 +196,11 @@ def test_module_helpers_agree_with_their_definitions():
 
 def test_the_components_run_in_their_declared_order():
     """Listed (and stored) in the registry's order; applied by stage, then rank."""
-    assert COMPONENTS == ("tempo", "holds", "posture", "reach", "phase", "texture", "gating",
-                          "saturation")
+    assert COMPONENTS == ("tempo", "holds", "posture", "reach", "phase", "texture", "bands",
+                          "gating", "saturation")
     assert [c.name for c in pipeline(COMPONENTS)] == [
-        "gating", "reach", "posture", "phase", "holds", "tempo", "texture", "saturation"]
+        "gating", "reach", "posture", "phase", "holds", "tempo", "bands", "texture",
+        "saturation"]
 
 
 class ElbowNudge(Component):

@@ -103,7 +103,11 @@ def test_transform_round_trip(tmp_path):
     motion = swing([0.0, 0.5, 1.0, 1.5, 2.0, 2.6])
     assert np.allclose(style(motion, back).positions, style(motion, t).positions, atol=1e-6)
     doc = json.loads((tmp_path / "slow.json").read_text())
-    assert doc["version"] == 2
+    assert doc["version"] == 3
+    v2 = doc | {"version": 2}  # one pair, never tuned: a version-2 file says the same
+    (tmp_path / "v2.json").write_text(json.dumps(v2))
+    assert read_transform(tmp_path / "v2.json").components["tempo"].ratio == pytest.approx(
+        c["tempo"].ratio)  # version 2 still reads
     old = {k: v for k, v in doc.items() if k != "components"} | {"version": 1}
     (tmp_path / "v1.json").write_text(json.dumps(old))
     assert read_transform(tmp_path / "v1.json").components is None  # version 1 still reads

@@ -27,7 +27,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline, PchipInterpolator
 
 from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
 
@@ -44,10 +43,36 @@ def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.n
     if len(bounds) == 2:
         t = (times - times[0]) / (times[-1] - times[0])
         return positions[0] * (1 - t)[:, None] + positions[-1] * t[:, None]
-    knots = times[bounds]
-    slopes = PchipInterpolator(knots, positions[bounds], axis=0).derivative()(knots)
-    slopes[[0, -1]] = 0.0
-    return CubicHermiteSpline(knots, positions[bounds], slopes, axis=0)(times)
+    knots, values = times[bounds], positions[bounds]
+    return hermite(knots, values, pchip_slopes(knots, values), times)
+
+
+def pchip_slopes(knots: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The monotone (Fritsch–Carlson, as scipy's PchipInterpolator) slopes at the interior
+    knots, 0 at the first and last (the chord starts and ends at rest)."""
+    h = np.diff(knots)[:, None]
+    m = np.diff(values, axis=0) / h
+    slopes = np.zeros_like(values, dtype=float)
+    if len(knots) < 3:
+        return slopes
+    w1, w2 = 2 * h[1:] + h[:-1], h[1:] + 2 * h[:-1]
+    flat = (np.sign(m[1:]) != np.sign(m[:-1])) | (m[1:] == 0) | (m[:-1] == 0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        mean = (w1 / m[:-1] + w2 / m[1:]) / (w1 + w2)
+        slopes[1:-1] = np.where(flat, 0.0, 1.0 / mean)
+    return slopes
+
+
+def hermite(knots: np.ndarray, values: np.ndarray, slopes: np.ndarray,
+            times: np.ndarray) -> np.ndarray:
+    """The cubic Hermite curve through (knots, values) with `slopes` there, at `times`
+    (as scipy's CubicHermiteSpline, evaluated in one vectorised pass)."""
+    k = np.clip(np.searchsorted(knots, times, side="right") - 1, 0, len(knots) - 2)
+    h = (knots[k + 1] - knots[k])[:, None]
+    u = (times - knots[k])[:, None] / h
+    u2, u3 = u * u, u * u * u
+    return ((2 * u3 - 3 * u2 + 1) * values[k] + (u3 - 2 * u2 + u) * h * slopes[k]
+            + (3 * u2 - 2 * u3) * values[k + 1] + (u3 - u2) * h * slopes[k + 1])
 
 
 def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:

@@ -1,7 +1,9 @@
 """Transform: an emotion learned from a neutral and an emotional capture, and how to apply it.
 
 `learn(neutral, emotional)` extracts the speed templates (frame distributions of each take's
-longest basic period) and the per-category amplitudes (chord deviations). `style(motion, emotion)`
+longest basic period) and the per-category amplitudes (chord deviations); `learn([(N1, E1),
+(N2, E2), ...])` learns each pair so and pools them (`pool`): every feature shrunk toward no
+change where the pairs disagree (styler.style.pooling). `style(motion, emotion)`
 applies one emotion, or a blend such as `angry@0.6+tired@0.4`, to any neutral motion.
 
 Intensity: 0 is the neutral input, 1 the learned emotion, values in between interpolate and values
@@ -22,7 +24,7 @@ component the styler method is the paper method, bit for bit. With any, a gestur
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal, get_args
 
@@ -30,7 +32,7 @@ import numpy as np
 
 from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
-from styler.robot.arm import CATEGORIES, Arm, load_arm
+from styler.robot.arm import CATEGORIES, Arm, load_arm, per_joint
 from styler.style import amplitude, anchors, speed
 from styler.style.alignment import align, map_time
 from styler.style.components import REGISTRY, pipeline, tempo
@@ -43,6 +45,7 @@ from styler.style.periods import (
     wrist_path,
     wrist_speed,
 )
+from styler.style.pooling import Shrinkage, log_pool, shrink
 from styler.style.speed import SpeedMode, SpeedTemplate
 
 WARP_SMOOTHING = 0.5
@@ -61,7 +64,9 @@ reach, phase, texture, gating, saturation."""
 DEFAULT_COMPONENTS = ("tempo", "posture", "texture", "gating", "saturation")
 """The components method "styler" applies unless told otherwise, chosen by measurement on the
 leave-one-content-out experiment (docs/validation.md): holds, reach and phase, alone or added
-to these, did not bring the styled motion closer to the captured emotion there."""
+to these, did not bring the styled motion closer to the captured emotion there; band gains
+(alone, or before texture) and the shrinkage priors lost narrowly to these on all contents
+(styler.library.evaluate.CANDIDATES, DEFAULT_CANDIDATE)."""
 
 METHODS = ("paper", "styler")
 
@@ -116,6 +121,7 @@ class Provenance:
     attribution: str = ""
     license: str = ""
     command: str = ""
+    tuning: tuple[str, ...] = ()  # hand adjustments after learning, in order (styler tune)
 
 
 Components = Mapping[str, Any]
@@ -125,10 +131,11 @@ each module)."""
 
 def learn_components(neutral: Trajectory, emotional: Trajectory, speeds: tuple[np.ndarray, ...],
                      source: tempo.TempoSource = "both",
-                     periods: tuple[int, int] = (1, 1)) -> Components:
+                     periods: tuple[int, int] = (1, 1),
+                     bounds: tuple[np.ndarray, np.ndarray] | None = None) -> Components:
     """The components' parameters from a pair; `speeds` are the takes' wrist speeds per frame,
-    `periods` their numbers of basic periods."""
-    pair = Pair(neutral, emotional, (speeds[0], speeds[1]), periods, source)
+    `periods` their numbers of basic periods, `bounds` the periods themselves."""
+    pair = Pair(neutral, emotional, (speeds[0], speeds[1]), periods, source, bounds)
     return {name: c.learn(pair) for name, c in REGISTRY.items()}
 
 
@@ -147,6 +154,8 @@ class Transform:
     provenance: Provenance = Provenance()
     description: str = ""
     components: Components | None = None
+    pooling: Mapping[str, Any] | None = None  # pairs and shrinkage of a pooled transform
+    amplitude_tuned: Mapping[str, float] | None = None  # swing factor per category set by hand
 
     @property
     def amplitude_ratio(self) -> dict[str, float]:
@@ -221,29 +230,59 @@ def as_blend(emotion: Transform | Blend | None) -> Blend:
     return emotion
 
 
+TakePairs = Sequence[tuple[Trajectory, Trajectory]]
+
+DEFAULT_SETTINGS = LearnSettings()
+"""How `learn` learns each pair unless told otherwise."""
+
+DEFAULT_SHRINKAGE = Shrinkage()
+"""How `learn` pools several pairs unless told otherwise: no prior (one pair is taken as it
+is), the agreement factor between pairs; the priors tried (styler.library.evaluate.PRIORS) lost
+on the leave-one-content-out experiment (docs/validation.md)."""
+
+
 def learn(
-    neutral: Trajectory,
-    emotional: Trajectory,
+    neutral: Trajectory | TakePairs,
+    emotional: Trajectory | None = None,
     *,
     name: str,
-    settings: LearnSettings = LearnSettings(),
+    settings: LearnSettings = DEFAULT_SETTINGS,
     provenance: Provenance = Provenance(),
     description: str = "",
     arm: Arm | None = None,
+    shrinkage: Shrinkage = DEFAULT_SHRINKAGE,
 ) -> Transform:
-    """Learn the emotional transform that turns `neutral` into `emotional` (same action).
+    """Learn the emotional transform that turns `neutral` into `emotional` (same action), or,
+    given a list of (neutral, emotional) pairs of one emotion (other actions, other takes) as
+    `neutral`, learn each and pool them (`pool`).
 
     The takes' basic periods need not correspond one to one: the speed templates come from each
     take's longest period, the amplitudes from all its periods (or the longest, per settings).
     """
+    if emotional is not None:
+        pairs: list[tuple[Trajectory, Trajectory]] = [(neutral, emotional)]  # type: ignore[list-item]
+    else:
+        pairs = list(neutral)  # type: ignore[arg-type]
+    if not pairs:
+        raise InputError("learning needs at least one neutral/emotional pair", field="pairs")
+    arm = arm or load_arm()
+    singles = [learn_pair(n, e, name=name, settings=settings, arm=arm) for n, e in pairs]
+    return pool(singles, shrinkage=shrinkage, name=name, provenance=provenance,
+                description=description)
+
+
+def learn_pair(neutral: Trajectory, emotional: Trajectory, *, name: str,
+               settings: LearnSettings = LearnSettings(), arm: Arm | None = None) -> Transform:
+    """One pair's transform, nothing pooled or shrunk."""
     arm = arm or load_arm()
     seg = settings.segmentation
     templates, amps = [], []
-    spans, speeds, periods = [], [], []
+    spans, speeds, periods, cuts = [], [], [], []
     for take in (neutral, emotional):
         path = wrist_path(take, arm, seg.smoothing)
         speeds.append(wrist_speed(take, arm, seg.smoothing, path))
         bounds = segment(take, arm, seg, path=path)
+        cuts.append(bounds)
         periods.append(len(bounds) - 1)
         if spans and settings.template_period == "matched":
             a, b = matched_period(neutral, take, bounds, *spans[0])
@@ -264,10 +303,55 @@ def learn(
         amplitude_neutral=amps[0],
         amplitude_emotional=amps[1],
         settings=settings,
+        components=learn_components(neutral, emotional, tuple(speeds), settings.tempo_source,
+                                    tuple(periods), (cuts[0], cuts[1])),
+    )
+
+
+def pool(transforms: Sequence[Transform], *, shrinkage: Shrinkage = DEFAULT_SHRINKAGE,
+         name: str | None = None, provenance: Provenance | None = None,
+         description: str | None = None) -> Transform:
+    """One transform from several pairs' transforms of one emotion (same settings), each feature
+    pooled and shrunk toward no change (styler.style.pooling): the amplitude ratios (family
+    "amplitude"), the speed templates' density ratio per bin ("tempo"), and every component's
+    own (`Component.pool`). One transform and no prior gives that transform unchanged."""
+    first = transforms[0]
+    name = first.name if name is None else name
+    provenance = first.provenance if provenance is None else provenance
+    description = first.description if description is None else description
+    if len(transforms) == 1 and not any(shrinkage.prior.values()):
+        return replace(first, name=name, provenance=provenance, description=description)
+    ag = shrinkage.agreement
+    amp_n = {c: float(np.mean([t.amplitude_neutral[c] for t in transforms])) for c in CATEGORIES}
+    ratio = log_pool([[t.amplitude_ratio[c] for c in CATEGORIES] for t in transforms],
+                     shrinkage.rho("amplitude"), ag)
+    amp_e = {c: amp_n[c] * float(r) for c, r in zip(CATEGORIES, ratio, strict=True)}
+    rate = first.speed_neutral.rate
+    seconds_n = np.log([t.speed_neutral.rho / t.speed_neutral.rate for t in transforms])
+    seconds_e = np.log([t.speed_emotional.rho / t.speed_emotional.rate for t in transforms])
+    log_n = seconds_n.mean(axis=0)
+    log_e = log_n + shrink(seconds_e - seconds_n, shrinkage.rho("tempo"), ag)
+    length = float(np.exp(np.mean(np.log([max(t.speed_neutral.path_length, 1e-12)
+                                           for t in transforms]))))
+    length_e = float(np.exp(np.mean(np.log([max(t.speed_emotional.path_length, 1e-12)
+                                             for t in transforms]))))
+    moving = [t.speed_neutral.path_length > 0 for t in transforms]
+    components = None
+    if all(t.components is not None for t in transforms):
+        components = {n: c.pool([t.components[n] for t in transforms], shrinkage)  # type: ignore[index]
+                      for n, c in REGISTRY.items()}
+    return Transform(
+        name=name,
+        speed_neutral=SpeedTemplate(rate * np.exp(log_n), rate, length if any(moving) else 0.0),
+        speed_emotional=SpeedTemplate(rate * np.exp(log_e), rate,
+                                      length_e if any(moving) else 0.0),
+        amplitude_neutral=amp_n,
+        amplitude_emotional=amp_e,
+        settings=first.settings,
         provenance=provenance,
         description=description,
-        components=learn_components(neutral, emotional, tuple(speeds), settings.tempo_source,
-                                    tuple(periods)),
+        components=components,
+        pooling={"pairs": len(transforms), **shrinkage.to_json()},
     )
 
 
@@ -351,18 +435,17 @@ def style(
         return out.resample(rate) if rate else out
     arm = arm or load_arm()
     seg = segmentation or (blend.terms[0][0].settings.segmentation)
-    path = wrist_path(motion, arm, seg.smoothing)
-    speed_profile = wrist_speed(motion, arm, seg.smoothing, path)
-    bounds = segment(motion, arm, seg, path=path)
+    path, speed_profile, bounds, tau_c, kept = analysis(motion, arm, seg)
     steps = pipeline(chosen)
-    at = Styling(motion, bounds, speed_profile, characteristic_time(speed_profile, motion.times),
-                 arm, motion.times)
+    at = Styling(motion, bounds, speed_profile, tau_c, arm, motion.times, kept)
     gates = _gates(steps, blend, at)
     positions = motion.positions
     if "amplitude" in parts:
         ratio = amplitude.blend_ratios([(_gated(t.amplitude_ratio, g), w)
                                         for (t, w), g in zip(blend.terms, gates, strict=True)])
         positions = amplitude.scale(motion.times, positions, bounds, ratio)
+        if steps:
+            positions = _tuned(motion.times, positions, blend)
     positions = _run(Stage.SPATIAL, positions, steps, blend, gates, at)
     shaped = motion.replace(positions=np.clip(positions, -np.pi, np.pi))  # angles stay angles
     timed = any(c.stage is Stage.TIMING for c in steps)
@@ -391,6 +474,34 @@ def style(
     return _finish(out, source, steps, blend, gates, at)
 
 
+_ANALYSES: dict[tuple, tuple] = {}
+ANALYSES_KEPT = 64
+"""How many neutral motions' analyses `analysis` keeps (the library styles the same gestures
+again and again, with every emotion and intensity)."""
+
+
+def analysis(motion: Trajectory, arm: Arm, seg: Segmentation
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, dict]:
+    """A neutral motion's wrist path, wrist speed, basic periods, characteristic time and the
+    components' figures of it (Styling.input_fact), computed once per motion (kept while the
+    motion object is: keyed by its arrays' identity, which the cache holds on to, so an id is
+    never reused for another motion)."""
+    key = (id(motion.times), id(motion.positions), motion.boundaries, seg, id(arm))
+    found = _ANALYSES.get(key)
+    if found is not None and found[0] is motion.times and found[1] is motion.positions:
+        return found[2]
+    path = wrist_path(motion, arm, seg.smoothing)
+    speed_profile = wrist_speed(motion, arm, seg.smoothing, path)
+    bounds = segment(motion, arm, seg, path=path)
+    value = (path, speed_profile, bounds, characteristic_time(speed_profile, motion.times), {})
+    for a in value[:3]:
+        a.setflags(write=False)
+    if len(_ANALYSES) >= ANALYSES_KEPT:
+        _ANALYSES.pop(next(iter(_ANALYSES)))
+    _ANALYSES[key] = (motion.times, motion.positions, value)
+    return value
+
+
 def _run(stage: Stage, value: np.ndarray, steps: list[Component], blend: Blend,
          gates: list[dict[str, float]], at: Styling) -> np.ndarray:
     """`value` after the stage's components among `steps`, in their order (unchanged, the same
@@ -415,12 +526,29 @@ def _gated(ratio: dict[str, float], gate: dict[str, float]) -> dict[str, float]:
     return {c: float(r ** gate[c]) for c, r in ratio.items()}
 
 
+def _tuned(times: np.ndarray, positions: np.ndarray, blend: Blend) -> np.ndarray:
+    """Positions with each joint's excursion from the whole motion's start-to-end line scaled
+    by the blend's hand-set swing factors, Π factor^w per category (styler.style.tuning; not
+    gated: the designer's intent for every gesture). Unchanged without any."""
+    tuned = [(t.amplitude_tuned, w) for t, w in blend.terms if t.amplitude_tuned]
+    if not tuned:
+        return positions
+    from styler.style.components.reach import scale
+
+    gain = np.ones(len(CATEGORIES))
+    for factors, w in tuned:
+        gain *= np.array([float(factors.get(c, 1.0)) for c in CATEGORIES]) ** w
+    return scale(times, positions, per_joint(dict(zip(CATEGORIES, gain, strict=True))))
+
+
 def _finish(out: Trajectory, source: np.ndarray, steps: list[Component], blend: Blend,
             gates: list[dict[str, float]], at: Styling) -> Trajectory:
     """The finishing components, the gesture's anchors, then the limits, on the re-timed motion
     (`source`: the input time each output frame reads from)."""
     at = replace(at, times=out.times)
     positions = _run(Stage.FINISH, out.positions, steps, blend, gates, at)
+    if positions is not out.positions:  # angles stay angles (as after the spatial stage)
+        positions = np.clip(positions, -np.pi, np.pi)
     anchored = anchors.spans(at.motion.metadata) if steps else []
     if anchored:
         positions = anchors.pin(positions, at.motion.at(source), source, anchored)

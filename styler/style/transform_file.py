@@ -1,5 +1,8 @@
-"""Transform files: an emotion as JSON (`"format": "styler.transform"`, version 2; version 1,
-without the components beyond the paper, is still read). See `transform_to_dict`."""
+"""Transform files: an emotion as JSON (`"format": "styler.transform"`, version 3; version 1,
+without the components beyond the paper, and version 2, learned from one pair and never tuned,
+are still read). Version 3 adds `pooling` (a transform learned from several pairs: how many,
+and the shrinkage), gating descriptors listed per source, the tempo source "stroke", and
+`provenance.tuning` (the hand adjustments of `styler tune`). See `transform_to_dict`."""
 
 from __future__ import annotations
 
@@ -18,10 +21,11 @@ from styler.style.speed import SpeedTemplate
 from styler.style.transform import Components, LearnSettings, Provenance, Source, Transform
 
 TRANSFORM_FORMAT = "styler.transform"
-TRANSFORM_VERSION = 2
+TRANSFORM_VERSION = 3
 """Version of the transform schema written; TRANSFORM_READS lists those read."""
 
-TRANSFORM_READS = (1, 2)
+TRANSFORM_READS = (1, 2, 3)
+
 
 def _template_dict(t: SpeedTemplate) -> dict[str, Any]:
     return {"rate": t.rate, "path_length": round(t.path_length, 9),
@@ -39,6 +43,8 @@ def transform_to_dict(t: Transform) -> dict[str, Any]:
     seg = t.settings.segmentation
     extra = ({"components": _components_dict(t.components)}
              if t.components is not None else {})
+    if t.pooling is not None:
+        extra["pooling"] = dict(t.pooling)
     return {
         "format": TRANSFORM_FORMAT,
         "version": TRANSFORM_VERSION if t.components is not None else 1,
@@ -55,6 +61,8 @@ def transform_to_dict(t: Transform) -> dict[str, Any]:
             "neutral": {c: round(v, 9) for c, v in t.amplitude_neutral.items()},
             "emotional": {c: round(v, 9) for c, v in t.amplitude_emotional.items()},
             "ratio": {c: round(v, 9) for c, v in t.amplitude_ratio.items()},
+            **({"tuned": {c: round(float(v), 9) for c, v in t.amplitude_tuned.items()}}
+               if t.amplitude_tuned else {}),
         },
         **extra,
         "settings": {"segmentation": {"mode": seg.mode, "smoothing": seg.smoothing,
@@ -68,6 +76,7 @@ def transform_to_dict(t: Transform) -> dict[str, Any]:
             "attribution": t.provenance.attribution,
             "license": t.provenance.license,
             "command": t.provenance.command,
+            **({"tuning": list(t.provenance.tuning)} if t.provenance.tuning else {}),
         },
     }
 
@@ -107,8 +116,15 @@ def _components(doc: Any, source: str) -> Components:
     """Every component's params from the "components" object (each stored one is required)."""
     if not isinstance(doc, dict):
         raise InputError("must be an object", source=source, field="components")
-    return {name: c.from_json(required(doc, name, source), source) if c.stored else None
-            for name, c in REGISTRY.items()}
+    out = {}
+    for name, c in REGISTRY.items():
+        if not c.stored:
+            out[name] = None
+        elif name not in doc and c.unchanged() is not None:
+            out[name] = c.unchanged()
+        else:
+            out[name] = c.from_json(required(doc, name, source), source)
+    return out
 
 
 def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
@@ -127,6 +143,12 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
     except InputError as e:
         raise e.at(source) from None
     prov = doc.get("provenance", {})
+    pooling = doc.get("pooling")
+    if pooling is not None and not isinstance(pooling, dict):
+        raise InputError("must be an object", source=source, field="pooling")
+    tuning = prov.get("tuning", [])
+    if not isinstance(tuning, list) or not all(isinstance(x, str) for x in tuning):
+        raise InputError("must list strings", source=source, field="provenance.tuning")
     sources = tuple(Source(s.get("role", ""), s.get("file", ""), s.get("sha256", ""))
                     for s in prov.get("sources", []))
     return Transform(
@@ -141,8 +163,11 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
         settings=settings,
         provenance=Provenance(sources, prov.get("styler_version", ""),
                               prov.get("attribution", ""), prov.get("license", ""),
-                              prov.get("command", "")),
+                              prov.get("command", ""), tuple(tuning)),
         components=components,
+        pooling=pooling,
+        amplitude_tuned=(_amplitudes(amp["tuned"], source, "amplitude.tuned")
+                         if "tuned" in amp else None),
     )
 
 

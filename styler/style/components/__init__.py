@@ -2,12 +2,22 @@
 
 `REGISTRY` names them; a new component is a new file and one entry here. The transform applies
 the enabled ones by stage, then rank (`pipeline`): gating; reach, posture, phase (on the input's
-time base); holds, tempo (the time gain); texture; the gesture's anchors; saturation.
+time base); holds, tempo (the time gain); bands, texture; the gesture's anchors; saturation.
 """
 
 from collections.abc import Iterable
 
-from styler.style.components import gating, holds, phase, posture, reach, saturation, tempo, texture
+from styler.style.components import (
+    bands,
+    gating,
+    holds,
+    phase,
+    posture,
+    reach,
+    saturation,
+    tempo,
+    texture,
+)
 from styler.style.components.base import Component
 
 REGISTRY: dict[str, Component] = {c.name: c for c in (
@@ -17,6 +27,7 @@ REGISTRY: dict[str, Component] = {c.name: c for c in (
     reach.Reach(),
     phase.Phase(),
     texture.Texture(),
+    bands.Bands(),
     gating.Gating(),
     saturation.Saturation(),
 )}

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import enum
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Generic, TypeVar
 
 import numpy as np
@@ -20,6 +20,7 @@ import numpy as np
 from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
 from styler.robot.arm import CATEGORIES, JOINTS, Arm, per_joint
+from styler.style.pooling import Shrinkage
 
 P = TypeVar("P")
 
@@ -48,6 +49,7 @@ class Pair:
     speeds: tuple[np.ndarray, np.ndarray]  # each take's wrist speed per frame
     periods: tuple[int, int]  # each take's number of basic periods
     tempo_source: str = "both"  # how tempo estimates its ratio (tempo.TempoSource)
+    bounds: tuple[np.ndarray, np.ndarray] | None = None  # each take's basic periods (frames)
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,11 +82,19 @@ class Styling:
     tau_c: float  # its characteristic time (s)
     arm: Arm
     times: np.ndarray  # frame times of what a stage shapes: the input's, or the re-timed ones
+    kept: dict[str, Any] = field(default_factory=dict)  # what `input_fact` computed, by name
 
     @property
     def duration(self) -> float:
         """Length of `times` (s), as Trajectory.duration."""
         return float(self.times[-1] - self.times[0])
+
+    def input_fact(self, name: str, compute: Callable[[], Any]) -> Any:
+        """A figure of the input motion, computed once per input (`kept` lives as long as the
+        transform keeps the input's analysis: restyling a gesture reuses it)."""
+        if name not in self.kept:
+            self.kept[name] = compute()
+        return self.kept[name]
 
 
 class Component(ABC, Generic[P]):
@@ -109,6 +119,20 @@ class Component(ABC, Generic[P]):
         """`value` (what its stage shapes, see Stage) after this component, for every term of
         the blend at once."""
 
+    def pool(self, params: Sequence[P], shrinkage: Shrinkage) -> P:
+        """Its params from several pairs of one emotion (each learned by `learn`), each feature
+        shrunk toward no change by `shrinkage` (styler.style.pooling). A component that does
+        not override it can only be learned from one pair."""
+        if len(params) == 1:
+            return params[0]
+        raise InputError(f"component {self.name} cannot be learned from several pairs",
+                         field=self.field)
+
+    def unchanged(self) -> P | None:
+        """Its params for "no change", used when a file written before it existed lacks its
+        object (None: the object is required)."""
+        return None
+
     @abstractmethod
     def to_json(self, params: P) -> dict[str, Any]:
         """Its params as its object in a transform file (numbers rounded to 9 digits)."""
@@ -130,6 +154,9 @@ class Fixed(Component[None]):
 
     def learn(self, pair: Pair) -> None:
         """Nothing to learn."""
+
+    def pool(self, params: Sequence[None], shrinkage: Shrinkage) -> None:
+        """Nothing to pool."""
 
     def to_json(self, params: None) -> dict[str, Any]:
         """Nothing to store."""

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
+from styler.style.pooling import Shrinkage, log_pool
 from styler.style.speed import TEMPO_CAP
 
 HOLD_FRACTION = 0.1
@@ -92,6 +93,13 @@ class Holds(Component[HoldsParams]):
         move = float(product((t.params.move_ratio for t in terms), weights))
         hold = float(product((t.params.hold_ratio for t in terms), weights))
         return value * interval_gain(held(at.speed, at.times), move, hold)
+
+    def pool(self, params: Sequence[HoldsParams], shrinkage: Shrinkage) -> HoldsParams:
+        """Both ratios pooled in log space (family "tempo")."""
+        rho = shrinkage.rho("tempo")
+        move, hold = log_pool([[p.move_ratio, p.hold_ratio] for p in params], rho,
+                              shrinkage.agreement)
+        return HoldsParams(float(move), float(hold))
 
     def to_json(self, params: HoldsParams) -> dict[str, Any]:
         """{"move_ratio", "hold_ratio"}."""

@@ -26,6 +26,7 @@ from styler.style.components.base import (
     rounded,
     weighted_sum,
 )
+from styler.style.pooling import Shrinkage, shrink
 
 REFERENCE = "shoulder"
 """The category every lag is measured against."""
@@ -93,6 +94,12 @@ class Phase(Component[PhaseParams]):
         """Each joint delayed by Σ w·lag (w gated per joint), read from the motion's spline."""
         lag = weighted_sum((per_joint(t.params.lag) for t in terms), (t.joints for t in terms))
         return shift(at.times, value, lag, Trajectory(at.times, value).spline())
+
+    def pool(self, params: Sequence[PhaseParams], shrinkage: Shrinkage) -> PhaseParams:
+        """Each category's lag change pooled (family "other")."""
+        lag = shrink([[p.lag[c] for c in CATEGORIES] for p in params], shrinkage.rho("other"),
+                     shrinkage.agreement)
+        return PhaseParams({c: float(v) for c, v in zip(CATEGORIES, lag, strict=True)})
 
     def to_json(self, params: PhaseParams) -> dict[str, Any]:
         """A lag change per category."""

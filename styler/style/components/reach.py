@@ -25,6 +25,7 @@ from styler.style.components.base import (
     product,
     rounded,
 )
+from styler.style.pooling import Shrinkage, log_pool
 
 MIN_SPREAD = 1e-3
 """RMS excursion (rad) below which a category counts as still: its ratio is 1."""
@@ -82,6 +83,12 @@ class Reach(Component[ReachParams]):
         """Excursions scaled by Π ratio^w per joint (w gated per joint)."""
         gain = product((per_joint(t.params.ratio) for t in terms), (t.joints for t in terms))
         return scale(at.times, value, gain)
+
+    def pool(self, params: Sequence[ReachParams], shrinkage: Shrinkage) -> ReachParams:
+        """Each category's ratio pooled in log space (family "amplitude")."""
+        r = log_pool([[p.ratio[c] for c in CATEGORIES] for p in params],
+                     shrinkage.rho("amplitude"), shrinkage.agreement)
+        return ReachParams({c: float(v) for c, v in zip(CATEGORIES, r, strict=True)})
 
     def to_json(self, params: ReachParams) -> dict[str, Any]:
         """A ratio per category."""

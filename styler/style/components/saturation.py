@@ -26,13 +26,18 @@ def limit(positions: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nda
     """Positions (frames, 9) softly saturated into (lower + MARGIN, upper − MARGIN), joint by
     joint, only for the joints that leave that interval somewhere."""
     lo, hi = lower + MARGIN, upper - MARGIN
-    outside = np.any((positions < lo) | (positions > hi), axis=0)
+    outside = np.flatnonzero((positions.min(axis=0) < lo) | (positions.max(axis=0) > hi))
+    if not len(outside):
+        return positions
+    q = positions[:, outside]
+    lo, hi = lo[outside], hi[outside]
     knee = np.minimum(KNEE, 0.25 * (hi - lo))
     a, b = lo + knee, hi - knee
-    above = b + knee * np.tanh((positions - b) / knee)
-    below = a - knee * np.tanh((a - positions) / knee)
-    soft = np.where(positions > b, above, np.where(positions < a, below, positions))
-    return np.where(outside[None, :], soft, positions)
+    above = b + knee * np.tanh((q - b) / knee)
+    below = a - knee * np.tanh((a - q) / knee)
+    out = positions.copy()
+    out[:, outside] = np.where(q > b, above, np.where(q < a, below, q))
+    return out
 
 
 class Saturation(Fixed):

@@ -4,7 +4,9 @@ A pair gives the ratio of mean joint speed, emotional over neutral. Re-timing an
 parts change the speed too; what they leave undone is made up by scaling the motion's detail,
 its difference from a Gaussian low-pass of width τc (the motion's characteristic time):
 θ' = low + G·(θ − low), with the G in [1/GAIN_CAP, GAIN_CAP] whose mean joint speed comes
-closest to the target (a sharper, jerkier motion for G > 1, a smoother one for G < 1).
+closest to the target (a sharper, jerkier motion for G > 1, a smoother one for G < 1). The
+detail's straight line from its first to its last value counts as motion, not detail, so the
+motion starts and ends exactly where it did.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
+from styler.style.pooling import Shrinkage, log_pool
 from styler.style.speed import TEMPO_CAP
 
 GAIN_CAP = 2.0
@@ -25,10 +28,38 @@ GAIN_CAP = 2.0
 COARSE = 17
 """Gains tried first (log-spaced over the whole range); as many again refine the best."""
 
+SEARCH_FRAMES = 250
+"""About how many frames the gain search averages the speed over (every k-th frame of a
+longer motion: the mean speed is estimated, not changed, and styling stays fast)."""
+
 
 def mean_speed(times: np.ndarray, positions: np.ndarray) -> float:
     """Mean absolute joint speed over time and joints, rad/s."""
     return float(np.mean(np.abs(np.gradient(positions, times, axis=0))))
+
+
+def lowpass(positions: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian low-pass of width `sigma` frames along time, edges held ("nearest"): as
+    scipy.ndimage.gaussian_filter1d, by FFT convolution once the kernel is long."""
+    radius = int(4.0 * sigma + 0.5)
+    if radius <= 24:
+        return gaussian_filter1d(positions, sigma, axis=0, mode="nearest")
+    x = np.arange(-radius, radius + 1)
+    kernel = np.exp(-0.5 * (x / sigma) ** 2)
+    kernel /= kernel.sum()
+    padded = np.pad(positions, ((radius, radius), (0, 0)), mode="edge")
+    n = len(padded) + len(kernel) - 1
+    size = 1 << (n - 1).bit_length()
+    full = np.fft.irfft(np.fft.rfft(padded, size, axis=0)
+                        * np.fft.rfft(kernel, size)[:, None], size, axis=0)
+    return full[2 * radius : 2 * radius + len(positions)]
+
+
+def velocity_at(positions: np.ndarray, times: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Central-difference velocity at frames `idx` (interior frames), as np.gradient there."""
+    h0, h1 = (times[idx] - times[idx - 1])[:, None], (times[idx + 1] - times[idx])[:, None]
+    a, b, c = positions[idx - 1], positions[idx], positions[idx + 1]
+    return (h0**2 * c - h1**2 * a + (h1**2 - h0**2) * b) / (h0 * h1 * (h0 + h1))
 
 
 def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
@@ -38,9 +69,18 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     step = float(np.median(np.diff(times)))
     if sigma <= 0 or len(times) < 5:
         return positions, 1.0
-    low = gaussian_filter1d(positions, sigma / step, axis=0, mode="nearest")
+    low = lowpass(positions, sigma / step)
     detail = positions - low
-    v_low, v_detail = (np.gradient(x, times, axis=0).ravel() for x in (low, detail))
+    u = ((times - times[0]) / (times[-1] - times[0]))[:, None]
+    ends = detail[0] * (1 - u) + detail[-1] * u  # no detail at the ends: they stay put
+    low, detail = low + ends, detail - ends
+    stride = max(1, len(times) // SEARCH_FRAMES)  # the gain search on every stride-th frame
+    idx = np.arange(1, len(times) - 1, stride)
+    v_low, v_detail = (velocity_at(x, times, idx).ravel() for x in (low, detail))
+    estimate = float(np.abs(v_low + v_detail).mean())  # the sampled mean speed at gain 1
+    exact = mean_speed(times, positions)
+    if exact > 0:
+        target = target * estimate / exact  # in the sampled estimate's own units
 
     def best(gains: np.ndarray) -> int:
         speeds = np.abs(v_low[None] + gains[:, None] * v_detail[None]).mean(axis=1)
@@ -56,9 +96,10 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
 
 @dataclass(frozen=True)
 class TextureParams:
-    """Mean joint speed E/N."""
+    """Mean joint speed E/N, and a pace factor set by hand (at the blend weight, not gated)."""
 
     speed_ratio: float
+    tuned: float = 1.0
 
 
 class Texture(Component[TextureParams]):
@@ -77,15 +118,25 @@ class Texture(Component[TextureParams]):
               at: Styling) -> np.ndarray:
         """Poses whose mean speed comes closest to Π ratio^w times the input's, the detail
         split off at the input's τc re-timed."""
-        ratio = float(product((t.params.speed_ratio for t in terms), (t.arm for t in terms)))
-        target = ratio * mean_speed(at.motion.times, at.motion.positions)
+        ratio = float(product((t.params.speed_ratio for t in terms), (t.arm for t in terms))
+                      * product((t.params.tuned for t in terms), (t.weight for t in terms)))
+        target = ratio * at.input_fact("mean_speed", lambda: mean_speed(at.motion.times,
+                                                                        at.motion.positions))
         sigma = at.tau_c * at.duration / at.motion.duration
         return sharpen(at.times, value, target, sigma)[0]
 
+    def pool(self, params: Sequence[TextureParams], shrinkage: Shrinkage) -> TextureParams:
+        """The speed ratio pooled in log space (family "speed")."""
+        return TextureParams(float(log_pool([p.speed_ratio for p in params],
+                                            shrinkage.rho("speed"), shrinkage.agreement)),
+                             float(np.prod([p.tuned for p in params])))
+
     def to_json(self, params: TextureParams) -> dict[str, Any]:
-        """{"speed_ratio"}."""
-        return {"speed_ratio": round(params.speed_ratio, 9)}
+        """{"speed_ratio"}, and "tuned" when tuned."""
+        tuned = {"tuned": round(params.tuned, 9)} if params.tuned != 1 else {}
+        return {"speed_ratio": round(params.speed_ratio, 9), **tuned}
 
     def from_json(self, doc: Any, source: str) -> TextureParams:
         """A positive speed ratio."""
-        return TextureParams(read_ratio(doc, "speed_ratio", source, self.field))
+        tuned = read_ratio(doc, "tuned", source, self.field) if "tuned" in doc else 1.0
+        return TextureParams(read_ratio(doc, "speed_ratio", source, self.field), tuned)
