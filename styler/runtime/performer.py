@@ -71,6 +71,9 @@ ENTRY_TRIES, ENTRY_GROWTH = 4, 1.8
 """An entry whose check fails within the bridge is tried again this many times in all, each
 bridge this many times longer (a bridge's speed limit does not bound its torques)."""
 
+RESTYLE_BLEND = 1.0
+"""s, the shortest blend from a gesture into its own re-styled rest (their poses differ)."""
+
 JOIN = 1.0
 """s of a gesture after its entry that the segment check simulates (see `_checked`)."""
 
@@ -286,8 +289,9 @@ class Performer:
             self._mood = Mood(emotion, float(intensity), float(ramp), self.now,
                               (old.spec, old.intensity))
             self._emit("mood", None, **self._mood.to_dict())
-            if restyle == "now" and self._playing is not None and not self._playing.emotion:
-                self._restyle(self._playing)
+            playing = self._playing
+            if restyle == "now" and playing is not None and playing.emotion.startswith("mood:"):
+                self._restyle(playing)
         self._wake.set()
         return self._mood
 
@@ -527,6 +531,7 @@ class Performer:
         # shortest bridge within the speed limits can need any acceleration (torque)
         blend_time = handle.blend
         if handle.reason == "restyled":  # join the new styling a blend after where it had got
+            blend_time = max(blend_time, RESTYLE_BLEND)
             skip = round(handle._progress * len(body) + blend_time * self.rate)
             body = body[min(len(body) - 2, skip):]
         for _ in range(ENTRY_TRIES):  # a bridge too brisk for the torques: a longer one
@@ -545,6 +550,9 @@ class Performer:
             blend_time = ENTRY_GROWTH * max(blend_time, entry.duration)
         with self._lock:
             if handle not in self._pending:
+                return
+            if not report.feasible and handle.reason == "restyled":
+                self._keep_styling(handle, report)
                 return
             if not report.feasible:
                 self._pending.remove(handle)
@@ -566,7 +574,10 @@ class Performer:
             if mood_name:
                 handle.emotion = f"mood:{mood_name}"
             offset = len(entry_goals)
-            events = [] if handle.reason == "restyled" else [(0, {"event": "started"})]
+            restyled = handle.reason == "restyled"
+            if restyled:  # it plays on, re-styled: no second "started"
+                self._playing = handle
+            events = [] if restyled else [(0, {"event": "started"})]
             handle.reason = ""
             events += [(offset + round(m["t"] * self.rate),  # "t" of the event: when it passed
                         {"event": "marker", "name": m["name"], "at": m["t"]})
@@ -590,6 +601,17 @@ class Performer:
         self._pending.appendleft(handle)
         self._playing = None
         threading.Thread(target=self._commit_next, kwargs={"cut_in": True}, daemon=True).start()
+
+    def _keep_styling(self, handle: Performance, report: Report) -> None:
+        """A re-styling that cannot be joined feasibly: the gesture goes on as it was styled
+        (lock held); a `mood` event says so."""
+        self._pending.remove(handle)
+        handle.reason = ""
+        self._playing = handle
+        v = report.violations[0] if report.violations else None
+        why = f"{v.kind} on {v.joint}" if v else "not feasible"
+        self._emit("mood", handle, restyled=False, reason=f"the re-styled rest of {handle.id} "
+                   f"could not be joined ({why}); it goes on as it was")
 
     def _stop_motion(self, clear: bool, reason: str) -> None:
         """Commit a smooth deceleration to a hold from LEAD ahead."""
@@ -736,18 +758,19 @@ class Performer:
         if kind == "done" and handle is not None:
             if self._playing is handle:
                 self._playing = None
-            self._end(handle, "done")
+            self._end(handle, "done", tick=event.get("tick"))
             return
         if handle is not None and handle.ended:
             return
         extra = {k: v for k, v in event.items() if k != "event"}
         self._emit(kind, handle, **extra)
 
-    def _end(self, handle: Performance, state: str, reason: str = "") -> None:
+    def _end(self, handle: Performance, state: str, reason: str = "", **extra: Any) -> None:
         if handle.finish(state, reason):
             if self._playing is handle:
                 self._playing = None
-            extra = {"reason": reason} if reason else {}
+            if reason:
+                extra["reason"] = reason
             if handle.refusal:
                 extra["refusal"] = handle.refusal
             self._emit(state, handle, **extra)

@@ -1,0 +1,107 @@
+"""The performer in Python (styler.runtime.Performer) on the MuJoCo backend, from a rested arm.
+
+Every wait is on a state (an event, a handle's state), never a duration; figures are read in
+control ticks, which do not depend on how loaded the machine is.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+
+import numpy as np
+import pytest
+
+from styler.robot.arm import load_arm
+from styler.runtime import Performer, SimBackend
+from styler.runtime.performer import STOP_TIME
+
+WAIT = 60.0  # s: a hang guard only
+
+
+def next_event(events: queue.SimpleQueue, kind: str, pid: str | None = None) -> dict:
+    while True:
+        event = events.get(timeout=WAIT)
+        if event["event"] == kind and (pid is None or event["id"] == pid):
+            return event
+
+
+def goals(log) -> tuple[np.ndarray, np.ndarray]:
+    lines = [json.loads(line) for line in log.read_text().splitlines()]
+    rows = [(d["tick"], d["goal"]) for d in lines if "goal" in d]
+    return np.array([t for t, _ in rows]), np.array([g for _, g in rows], float)
+
+
+@pytest.fixture
+def performer(tmp_path):
+    log = tmp_path / "goals.jsonl"
+    with Performer(SimBackend(log=log)) as p:
+        p.log = log
+        yield p
+
+
+def test_a_cut_in_changes_speed_smoothly(performer):
+    """Cut in on a moving knock: the goals' velocity is continuous (per-tick acceleration
+    bounded), no goal leaves the ranges, and the knock is cancelled by the wave."""
+    events = performer.subscribe()
+    knock = performer.perform("knock", "angry")
+    next_event(events, "marker", knock.id)  # in the middle of the knocking, moving fast
+    wave = performer.perform("wave", "happy", when="now", blend=0.3)
+    next_event(events, "done", wave.id)
+    assert knock.state == "cancelled" and "cut in" in knock.reason
+    ticks, q = goals(performer.log)
+    dt = 1.0 / performer.rate
+    steps = np.diff(ticks)
+    v = np.diff(q, axis=0) / (steps[:, None] * dt)
+    a = np.diff(v, axis=0) / (steps[1:, None] * dt)
+    arm = load_arm()
+    assert np.all(q >= arm.lower - 1e-9) and np.all(q <= arm.upper + 1e-9)
+    speed = np.array([s.no_load_speed for s in arm.servos])
+    assert np.all(np.abs(v) <= speed)
+    assert np.max(np.abs(a)) < 80.0  # rad/s²: a jump in speed of 0.1 rad/s in one tick is 10
+
+
+def test_stop_holds_within_half_a_second_and_clears_the_queue(performer):
+    events = performer.subscribe()
+    wave = performer.perform("wave")
+    later = performer.perform("knock")
+    next_event(events, "started", wave.id)
+    asked = performer._tick
+    performer.stop()
+    stopped = next_event(events, "stopped")
+    assert wave.state == "cancelled" and later.state == "cancelled"
+    assert stopped["tick"] - asked <= performer.lead_ticks + round(STOP_TIME * performer.rate) + 2
+    assert performer.state()["queue"] == [] and performer.state()["playing"] is None
+    ticks, q = goals(performer.log)
+    after = q[ticks >= stopped["tick"]]
+    assert len(after) and np.ptp(after, axis=0).max() == 0.0  # held: the goal does not move
+
+
+def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):
+    """A mood-styled wave re-styled sad while it plays stays the same performance, ends later
+    than it would have neutral, and never jumps."""
+    events = performer.subscribe()
+    wave = performer.perform("wave")  # no emotion: the mood (neutral now)
+    neutral = wave.duration
+    started = next_event(events, "started", wave.id)
+    performer.set_mood("sad", restyle="now")
+    done = next_event(events, "done", wave.id)
+    assert wave.state == "done"
+    assert (done["tick"] - started["tick"]) / performer.rate > neutral + (wave.entry or 0)
+    assert np.all(performer.stats.max_step * performer.rate <= np.array(
+        [s.no_load_speed for s in load_arm().servos]))
+
+
+def test_unknown_names_and_bad_options_queue_nothing(performer):
+    from styler.errors import InputError
+
+    for call in (lambda: performer.perform("moonwalk"),
+                 lambda: performer.perform("wave", "gleeful"),
+                 lambda: performer.perform("wave", when="later"),
+                 lambda: performer.perform("wave", intensity=3.0)):
+        with pytest.raises(InputError) as e:
+            call()
+        assert e.value.message
+    assert performer.state()["queue"] == []
+    with pytest.raises(InputError, match="knock"):  # the message lists the valid names
+        performer.perform("moonwalk")
