@@ -63,18 +63,18 @@ def test_check_exit_code_is_the_verdict_known_by_construction(tmp_path, capsys):
 
 
 def test_infeasible_is_exit_1_and_fix_repairs_it(capsys):
-    code, out, _ = run(["check", "angry", "knock", "--intensity", "2", "--json"], capsys)
+    code, out, _ = run(["check", "angry", "wave", "--intensity", "1.5", "--json"], capsys)
     doc = json.loads(out)
     assert code == 1 and not doc["feasible"] and doc["violations"]
     assert {"kind", "joint", "time", "value", "limit"} <= set(doc["violations"][0])
-    code, out, _ = run(["check", "angry", "knock", "--intensity", "2", "--json", "--fix"],
+    code, out, _ = run(["check", "angry", "wave", "--intensity", "1.5", "--json", "--fix"],
                        capsys)
     doc = json.loads(out)
     assert code == 0 and doc["feasible"] and doc["repair"]["slowdown"] > 1.0
 
 
 def test_play_refuses_an_infeasible_motion(capsys):
-    code, out, _ = run(["play", "angry", "knock", "--sim", "--intensity", "2"], capsys)
+    code, out, _ = run(["play", "angry", "wave", "--sim", "--intensity", "1.5"], capsys)
     assert code == 1 and "refused" in out and "played in simulation" not in out
 
 
