@@ -70,6 +70,16 @@ def wait_for_server(url: str, proc: subprocess.Popen, timeout: float = 120.0) ->
     raise SystemExit("styler serve did not answer")
 
 
+def stop(*procs: subprocess.Popen) -> None:
+    """SIGINT each process in turn (the server first: the arm holds), then wait for it."""
+    for proc in procs:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
 def cpu_seconds(pid: int) -> float:
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
@@ -174,13 +184,7 @@ def main() -> None:
         stop.set()
         ws.close()
     finally:
-        serve.send_signal(signal.SIGINT)
-        try:
-            serve.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            serve.kill()
-        bus.send_signal(signal.SIGINT)
-        bus.wait(timeout=10)
+        stop(serve, bus)
 
     ms = 1e3
     print(f"latency POST /perform (when=now) -> started event, {len(to_event)} requests: "

@@ -13,7 +13,6 @@ import argparse
 import json
 import os
 import random
-import signal
 import subprocess
 import tempfile
 import threading
@@ -22,7 +21,7 @@ from collections import Counter
 from pathlib import Path
 
 import numpy as np
-from performer import free_port, get, post, wait_for_server
+from performer import free_port, get, post, stop, wait_for_server
 from websockets.sync.client import connect
 
 from hw.config import load_config
@@ -110,13 +109,7 @@ def main() -> None:
         done.set()
         ws.close()
     finally:
-        serve.send_signal(signal.SIGINT)
-        try:
-            serve.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            serve.kill()
-        bus.send_signal(signal.SIGINT)
-        bus.wait(timeout=10)
+        stop(serve, bus)
 
     config = load_config()
     lo, hi = config.limit_ticks()

@@ -199,7 +199,8 @@ def _still_positions(bus: Bus) -> np.ndarray:
         before = now
 
 
-def _wait_until(deadline: float) -> None:
+def wait_until(deadline: float) -> None:
+    """Sleep until `deadline` (perf_counter s), busy-waiting its last SPIN s."""
     while True:
         left = deadline - time.perf_counter()
         if left <= 0:
@@ -289,7 +290,7 @@ class _Streamer:
         k = 0
         while k < n:
             deadline = self.t0 + (self.slot + k) * self.dt
-            _wait_until(deadline)
+            wait_until(deadline)
             start = time.perf_counter()
             late = int((start - deadline) / self.dt)
             if late > 0 and k < n - 1:  # overrun: skip slots so the motion stays on time

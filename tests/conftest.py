@@ -64,3 +64,15 @@ def mocap_dir() -> Path:
     if not path.is_dir():
         pytest.skip(f"STYLER_MOCAP={value} is not a folder")
     return path
+
+
+def run_cli(argv, capsys):
+    """The `styler` command in-process: (exit status, stdout, stderr)."""
+    from styler.cli import main
+
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:  # argparse usage errors
+        code = e.code
+    out = capsys.readouterr()
+    return code, out.out, out.err

@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import keyed_motion, swing
+from conftest import keyed_motion, run_cli, swing
 
 from styler.cli import main
 from styler.motion.files import read_trajectory, write_trajectory
@@ -25,13 +25,7 @@ def takes(tmp_path):
     return tmp_path, neutral, slow, gesture
 
 
-def run(argv, capsys):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as e:  # argparse usage errors
-        code = e.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+run = run_cli
 
 
 def test_learn_then_apply(takes, capsys):

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import mujoco
 import pytest
-from conftest import keyed_motion
+from conftest import keyed_motion, run_cli
 
 import styler.library.emotions as emotions
-from styler.cli import hardware, main
+from styler.cli import hardware
 from styler.errors import InputError
 from styler.library import feasibility
 from styler.motion.files import write_trajectory
@@ -23,13 +23,7 @@ from styler.motion.files import write_trajectory
 REPO = Path(__file__).resolve().parents[1]
 
 
-def run(argv, capsys):
-    try:
-        code = main([str(a) for a in argv])
-    except SystemExit as e:  # argparse usage errors
-        code = e.code
-    out = capsys.readouterr()
-    return code, out.out, out.err
+run = run_cli
 
 
 @pytest.fixture()

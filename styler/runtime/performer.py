@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from hw.stream import wait_until
 from styler.errors import InputError
 from styler.library import Library
 from styler.library.prepare import Prepared, prepare
@@ -688,7 +689,7 @@ class Performer:
         next_time = time.perf_counter()
         last = None
         while self._running:
-            _sleep_until(next_time)
+            wait_until(next_time)
             start = time.perf_counter()
             if last is not None:
                 self.periods.append(start - last)
@@ -817,15 +818,6 @@ def markers(motion: Trajectory) -> list[tuple[str, float]]:
     """A styled gesture's named instants (s from its start), from its metadata."""
     t0 = float(motion.times[0])
     return [(str(name), float(t) - t0) for name, t in motion.metadata.get("markers", ())]
-
-
-def _sleep_until(deadline: float, spin: float = 0.0005) -> None:
-    while True:
-        left = deadline - time.perf_counter()
-        if left <= 0:
-            return
-        if left > spin:
-            time.sleep(left - spin)
 
 
 Callback = Callable[[dict[str, Any]], None]
