@@ -28,7 +28,12 @@ from dynamixel_sdk import (
     PacketHandler,
     PortHandler,
 )
-from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
+from dynamixel_sdk.protocol2_packet_handler import (
+    PKT_ERROR,
+    PKT_ID,
+    PKT_PARAMETER0,
+    Protocol2PacketHandler,
+)
 
 from hw import units
 from hw.config import ArmConfig
@@ -62,7 +67,8 @@ SDK_LATENCY_MS = 16.0
 
 PTY_LATENCY_MS = 20.0
 """Latency assumed for a pseudo-terminal (the fake bus): no USB adapter, only the scheduling of
-two processes on a loaded machine, so a missing reply costs 10 ms instead of the SDK's 34 ms."""
+two processes on a loaded machine (a 2-core one with other work: the emulator may wait tens of
+ms for a core), so a missing reply costs 42 ms instead of the SDK's 34 ms."""
 
 SYSFS_USB_SERIAL = Path("/sys/bus/usb-serial/devices")
 CORRUPT_TRIES = 10
@@ -173,6 +179,18 @@ class _PacketHandler(Protocol2PacketHandler):
             return packet  # what the SDK's copy would be, unchanged
         return super().addStuffing(packet)
 
+    def readRx(self, port, dxl_id, length):  # the SDK's name
+        """One servo's status to a read of `length` bytes, skipping a status of another length:
+        a late reply to an earlier request (a 21-byte health read, say), which the SDK would
+        take for this one and slice into positions."""
+        while True:
+            packet, result = self.rxPacket(port, False)
+            if result != COMM_SUCCESS:
+                return [], result, 0
+            if packet[PKT_ID] == dxl_id and (packet[5] | packet[6] << 8) == length + 4:
+                return list(packet[PKT_PARAMETER0 + 1:PKT_PARAMETER0 + 1 + length]), \
+                    result, packet[PKT_ERROR]
+
 
 @dataclass(frozen=True)
 class Connection:
@@ -237,10 +255,10 @@ def drain(conn: Connection, quiet: float = QUIET) -> None:
 
 
 def settle_line(conn: Connection) -> None:
-    """After a request that was retried or went unanswered: swallow a late reply, which would
-    otherwise answer the next request to that servo (its firmware version taken for its
-    Hardware Error Status). The line must stay quiet for twice a packet timeout: a late reply
-    to the retry comes about one timeout after the late reply to the first try."""
+    """After a request that timed out (then was answered, or given up): swallow a late reply,
+    which would otherwise answer the next request to that servo (its firmware version taken
+    for its Hardware Error Status). The line must stay quiet for twice a packet timeout: a late
+    reply to the retry comes about one timeout after the late reply to the first try."""
     drain(conn, 2.0 * packet_timeout(conn))
 
 
@@ -386,9 +404,10 @@ class Bus:
                 + " (power-cycle or reboot the servo to clear it)", tuple(faulty), faulty)
 
     def setup(self) -> None:
-        """Torque off; Return Delay 0, position mode, no reversal, position limits from the
-        joint ranges, velocity limit from the no-load speed (EEPROM, written only when it
-        differs); no profile, bus watchdog cleared; then torque on, holding the present pose."""
+        """Servo by servo: torque off; Return Delay 0, position mode, no reversal, position
+        limits from the joint ranges, velocity limit from the no-load speed (EEPROM, written
+        only when it differs); no profile, bus watchdog cleared; then torque on straight away,
+        holding the present pose (so the arm is limp one servo at a time, briefly)."""
         lo, hi = self.lo, self.hi
         self.was_powered = all(self.torque_enabled(self.ids).values())
         for k, joint in enumerate(self.config.joints):
@@ -408,18 +427,33 @@ class Bus:
                     self._write(servo_id, address, size, value)
             self._write(servo_id, PROFILE_ACCELERATION, 8, 0)  # acceleration and velocity: none
             self._write(servo_id, BUS_WATCHDOG, 1, 0)
-        for servo_id in self.ids:
             self._write(servo_id, TORQUE_ENABLE, 1, 1)
         self.ready = True
 
     def arm_watchdog(self) -> None:
-        """Set the servos' Bus Watchdog from the configuration (20 ms units; 0 leaves it off):
-        from now on a host that stops talking leaves the servos stopped, not moving."""
+        """Set the servos' Bus Watchdog from the configuration (20 ms units; 0 leaves it off),
+        all at once (a sync write of 0 clears an earlier trip, a second one arms it; a read
+        confirms it): from now on a host that stops talking leaves the servos stopped, not
+        moving. Armed one by one, a servo armed first could trip while a slow line arms the
+        others, since only packets addressed to it (or broadcast) feed its watchdog."""
         value = self.config.safety.watchdog
-        for servo_id in self.ids:
-            self._write(servo_id, BUS_WATCHDOG, 1, 0)  # clears a trip from an earlier run
+        ids = list(self.ids)
+        pending = ids
+        for _ in range(READ_TRIES):
+            self._sync_write(BUS_WATCHDOG, 1, dict.fromkeys(ids, 0))
             if value:
-                self._write(servo_id, BUS_WATCHDOG, 1, value)
+                self._sync_write(BUS_WATCHDOG, 1, dict.fromkeys(ids, value))
+            group = self._fast_read(BUS_WATCHDOG, 1, ids)
+            missing = [i for i in ids if i not in group.data]
+            if missing:
+                self._drain()
+                group.data.update(self._plain_read(BUS_WATCHDOG, 1, missing).data)
+            pending = [i for i in ids if group.data.get(i, b"\xfe")[0] != value]
+            if not pending:
+                return
+        names = ", ".join(map(self.name, pending))
+        raise BusError("timeout", f"cannot arm the bus watchdog of {names} ({READ_TRIES} tries)",
+                       tuple(pending))
 
     # ---- the control loop's transfers ----------------------------------------------------
 
@@ -573,7 +607,7 @@ class Bus:
             c = self._conn()
             model, result, _ = c.ph.ping(c.port, servo_id)
             if result == COMM_SUCCESS:
-                if corrupt or timeouts:
+                if timeouts:  # a late reply to a try may still come
                     self._settle_line()
                 return model
             if result == COMM_RX_TIMEOUT:
@@ -614,7 +648,7 @@ class Bus:
         while True:
             data, result, error = call(self._conn())
             if result == COMM_SUCCESS:
-                if corrupt or timeouts:
+                if timeouts:  # a late reply to a try may still come
                     self._settle_line()
                 code = error & ~ALERT
                 if code:
