@@ -105,3 +105,20 @@ def test_unknown_names_and_bad_options_queue_nothing(performer):
     assert performer.state()["queue"] == []
     with pytest.raises(InputError, match="knock"):  # the message lists the valid names
         performer.perform("moonwalk")
+
+
+def test_a_session_that_used_up_the_heat_budget_is_refused():
+    """Heat carries over the session: servos whose estimate is past their rating (after a long
+    strenuous session) refuse the next gesture, while the same gesture from a cool arm plays;
+    and a gesture lighter than the rating cools servos that were at it."""
+    with Performer(SimBackend(), idle=False) as performer:
+        cool = performer.perform("wave", "angry")
+        assert cool.wait(WAIT) == "done"
+        performer._heat = np.full(len(performer._heat), 1.05)  # after a strenuous session
+        hot = performer.perform("wave", "angry")
+        assert hot.wait(WAIT) == "refused"
+        assert hot.refusal == "infeasible" and "heat" in {v["kind"] for v in hot.violations}
+        performer._heat = np.full(len(performer._heat), 0.99)
+        light = performer.perform("bow", "proud")  # every joint below 0.7 of its rating
+        assert light.wait(WAIT) == "done"
+        assert np.all(performer._heat < 0.99)

@@ -415,6 +415,15 @@ def _relation(kind: str, v: Violation) -> str:
 # --- internals -------------------------------------------------------------------------------
 
 
+def required_torque(trajectory: Trajectory, arm: Arm | None = None,
+                    limits: CheckLimits = DEFAULT_LIMITS) -> tuple[np.ndarray, np.ndarray]:
+    """Check sample times (n,) and the mechanical torque (n, 9) each joint needs there, as the
+    check computes it (smooth derivatives, damper off: see the module docstring)."""
+    arm = arm or load_arm()
+    times, q, qd, qdd = _motion(trajectory, limits)
+    return times, _profile(arm, times, q, qd, qdd, limits.derate).torque
+
+
 def _motion(trajectory: Trajectory, limits: CheckLimits):
     """Sample times and q, q̇, q̈ (n, 9) from the trajectory's smooth representation."""
     t0, t1 = float(trajectory.times[0]), float(trajectory.times[-1])

@@ -37,8 +37,8 @@ from styler.library import Library
 from styler.library.prepare import Prepared, prepare
 from styler.motion.trajectory import Trajectory
 from styler.motion.transition import at_rest, bridge, bridge_duration, state_at
-from styler.physics.check import CheckLimits, Report, check
-from styler.physics.heat import TIME_CONSTANT
+from styler.physics import heat
+from styler.physics.check import CheckLimits, Report, Violation, check, required_torque
 from styler.robot.arm import JOINTS, Arm, load_arm
 from styler.runtime.backends import Backend, BackendFault
 from styler.runtime.idle import breath
@@ -466,13 +466,12 @@ class Performer:
         t = np.minimum(np.arange(n) / self.rate, motion.duration)
         return motion.at(motion.times[0] + t)
 
-    def _checked(self, entry: Trajectory, body: np.ndarray, prepared: Report) -> Report:
+    def _checked(self, entry: Trajectory, body: np.ndarray) -> Report:
         """The physics check of a segment as it will be streamed: the entry and the first JOIN
-        s of the body checked in full (simulated servos included), heat from the session's
-        estimate; the rest of the body was checked when it was prepared (`prepared`), and its
-        heat is bounded from that check: heat is linear in its start, so starting warmer by
-        Δ adds at most Δ. When that bound does not hold, the whole segment's path is checked.
-        The report's heat_end bounds the segment's end heat."""
+        s of the body checked in full (simulated servos included); the rest of the body was
+        checked when it was prepared, as streamed, so only its heat is new: that is computed
+        over the whole segment from the session's estimate (a heat violation if it would
+        exceed the rating), and the report's heat and heat_end are the segment's."""
         goals = np.vstack([self._samples(entry)[:-1], body])
         times = np.arange(len(goals)) / self.rate
         limits = replace(self.limits, margin=0.0)
@@ -481,16 +480,18 @@ class Performer:
                      limits=replace(limits, heat_after="none"), heat_start=self._heat)
         if not join.feasible or n == len(goals):
             return join
-        extra = np.array([j.heat_end for j in join.joints])  # the body started at ≥ 0
-        bound = np.array([j.heat for j in prepared.joints]) + extra
-        if np.all(bound <= 1.0):
-            decay = np.exp(-(times[-1] - times[n - 1]) / TIME_CONSTANT)
-            end = np.array([j.heat_end for j in prepared.joints]) + extra * decay
-            return replace(join, duration=float(times[-1]), joints=tuple(
-                replace(j, heat=float(b), heat_end=float(e))
-                for j, b, e in zip(join.joints, bound, end, strict=True)))
-        return check(Trajectory(times, goals), self.arm, limits=replace(limits, simulate=False),
-                     heat_start=self._heat)
+        t, tau = required_torque(Trajectory(times, goals), self.arm, limits)
+        continuous = np.array([servo.continuous_torque for servo in self.arm.servos])
+        warm = heat.heat(t, tau, continuous, self._heat)
+        peak = warm.max(axis=0)
+        report = replace(join, duration=float(times[-1]), joints=tuple(
+            replace(j, heat=float(h), heat_end=float(e))
+            for j, h, e in zip(join.joints, peak, warm[-1], strict=True)))
+        over = [Violation("heat", name, float(t[np.argmax(warm[:, k])]),
+                          float(continuous[k] * np.sqrt(peak[k])), float(continuous[k]),
+                          0.0, 1, float(t[np.argmax(warm[:, k])]))
+                for k, name in enumerate(JOINTS) if peak[k] > 1.0]
+        return replace(report, feasible=False, violations=tuple(over)) if over else report
 
     def _commit_next(self, cut_in: bool = False) -> None:
         """Commit the next pending performance: at once (cut-in) or when the plan ends. A plan
@@ -545,7 +546,7 @@ class Performer:
                         self._refuse(handle, "infeasible",
                                      f"no entry from the present motion: {e}")
                 return
-            report = self._checked(entry, body, prepared.report)
+            report = self._checked(entry, body)
             if report.feasible or not any(v.time <= entry.duration for v in report.violations):
                 break
             blend_time = ENTRY_GROWTH * max(blend_time, entry.duration)
@@ -670,7 +671,7 @@ class Performer:
                          max((s.end for s in self._plan), default=0))
             state = self._splice_state(splice)
         entry = self._entry(state, body, 0.5)
-        report = self._checked(entry, body, prepared.report)
+        report = self._checked(entry, body)
         if not report.feasible:
             return
         with self._lock:
