@@ -12,7 +12,14 @@ from dataclasses import dataclass
 
 from dynamixel_sdk import COMM_RX_TIMEOUT, COMM_SUCCESS
 
-from hw.bus import FIRMWARE, HARDWARE_ERROR, Connection, decode_hardware_error, open_port
+from hw.bus import (
+    FIRMWARE,
+    HARDWARE_ERROR,
+    Connection,
+    decode_hardware_error,
+    open_port,
+    settle_line,
+)
 from hw.config import ArmConfig, load_config
 from styler.robot.servos import SERVO_BY_MODEL_NUMBER
 
@@ -81,6 +88,7 @@ def _read_byte(conn: Connection, servo_id: int, address: int) -> int | None:
         if result == COMM_SUCCESS and len(data) == 1:
             return data[0]
         if result == COMM_RX_TIMEOUT:
+            settle_line(conn)  # its late reply must not answer the next read (same length)
             return None
     return None
 

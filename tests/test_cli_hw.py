@@ -5,12 +5,14 @@ watchdog stops them), bad input."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytest.importorskip("dynamixel_sdk")
@@ -18,33 +20,41 @@ pytest.importorskip("dynamixel_sdk")
 from test_cli_play import run
 from test_hw_bus import (
     GOAL,
+    HARDWARE_ERROR,
     PRESENT,
     REPO,
     STYLER_FAKE_BUS,
+    TICKS_PER_RAD,
     TORQUE,
     WATCHDOG,
     dxl,
     env,
     fake_servos,
     limit_ticks,
+    ticks,
 )
 from test_hw_stream import (
     IDS,
     assert_on_rate_grid,
     assert_still,
     in_order,
+    raise_and_stay,
     run_log,
     sideways_fling,
     small_raise,
 )
 
 from hw.config import default_config
+from hw.stream import SOFT_START_SPEED, slow_move
 from styler.errors import InputError
 from styler.library import Library
 from styler.library.prepare import prepare
 from styler.motion.files import write_trajectory
-from styler.physics.check import CheckLimits
+from styler.physics.check import CheckLimits, check
+from styler.robot.arm import load_arm
 from styler.robot.servos import SERVOS
+
+SERVO_ID, BAUD_RATE = 7, 8  # control table addresses
 
 
 @pytest.fixture
@@ -58,6 +68,24 @@ def motion_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("motion") / "raise.json"
     write_trajectory(small_raise(), path)
     return path
+
+
+@pytest.fixture(scope="module")
+def raised_file(tmp_path_factory) -> Path:
+    """test_hw_stream's checked sideways raise that ends 0.25 rad from rest (1.6 s back at the
+    soft start's speed), as a gesture file."""
+    path = tmp_path_factory.mktemp("raised") / "raise-and-stay.json"
+    write_trajectory(raise_and_stay(0.25, 0.2), path)
+    return path
+
+
+def checked(path: Path, rate: float = 100.0):
+    """The trajectory `styler play neutral PATH --hw` streams: prepared as the API does."""
+    library = Library()
+    playable = prepare(library.gesture(str(path)), library.blend("neutral"),
+                       limits=CheckLimits(control_rate=rate)).playable
+    assert playable is not None
+    return playable
 
 
 def styler_play(bus_process, log: Path, *args) -> subprocess.Popen:
@@ -210,6 +238,138 @@ def test_tracking_error_beyond_the_limit_turns_torque_off_when_configured(fake, 
     assert_goals_in_ranges(bus_process)
 
 
+# ---- the end of a play ----------------------------------------------------------------------
+
+
+def test_end_rest_moves_the_arm_to_the_rest_pose_with_a_checked_slow_move(fake, tmp_path,
+                                                                          raised_file):
+    bus_process = fake()
+    bus_process.hold()
+    log = tmp_path / "run.jsonl"
+    code, out, err = finished(styler_play(bus_process, log, "neutral", raised_file,
+                                          "--end", "rest"))
+    assert code == 0, out + err
+    assert "holding the rest pose" in out.splitlines()[1]
+    cycles, summary = run_log(log)
+    phases = [c["phase"] for c in cycles]
+    assert phases == sorted(phases, key=["soft_start", "play", "rest"].index)
+    rest_cycles = [c for c in cycles if c["phase"] == "rest"]
+    assert rest_cycles and rest_cycles[-1] is cycles[-1]
+    # the move streamed is the slow move from the last pose played to rest, which passes the
+    # check stream() gives it (test_hw_stream: an infeasible one is refused)
+    motion = checked(raised_file)
+    rest = load_arm().rest_pose()
+    move = slow_move(motion.at(motion.times[-1:])[0], rest, 100.0)
+    assert check(move, limits=CheckLimits(margin=0.0, control_rate=100.0)).feasible
+    t = np.array([c["t"] for c in rest_cycles])
+    goals = np.array([c["goal"] for c in rest_cycles])
+    assert round(t[0] * 100) <= summary["skipped"] and t[-1] == pytest.approx(move.duration)
+    assert np.abs(goals - ticks(move.at(move.times[0] + t))).max() <= 1
+    assert np.abs(ticks(move.positions[0]) - ticks(motion.positions[-1])).max() <= 1
+    steps = np.abs(np.diff(goals, axis=0)).max(axis=1) / np.maximum(np.diff(t) * 100, 1)
+    assert steps.max() <= SOFT_START_SPEED / 100 * TICKS_PER_RAD + 1  # slow, per slot
+    # the final goals are the rest pose, within a tick, and the servos hold it
+    final = np.array(summary["final_goal"])
+    assert np.abs(final - ticks(rest)).max() <= 1 and final.tolist() == cycles[-1]["goal"]
+    assert bus_process.registers(GOAL, 4) == dict(zip(IDS, final.tolist(), strict=True))
+    assert set(bus_process.registers(TORQUE, 1).values()) == {1}
+    assert_goals_in_ranges(bus_process)
+
+
+def test_torque_off_at_end_turns_every_servo_off_after_the_last_goal(fake, tmp_path,
+                                                                     motion_file):
+    bus_process = fake()
+    bus_process.hold()
+    log = tmp_path / "run.jsonl"
+    code, out, err = finished(styler_play(bus_process, log, "neutral", motion_file,
+                                          "--torque-off-at-end"))
+    assert code == 0, out + err
+    reason = out.splitlines()[1]
+    assert reason.startswith("completed: ") and "then torque off on all servos" in reason
+    _, summary = run_log(log)
+    assert summary["safe_state"] == "torque_off"
+    assert bus_process.registers(TORQUE, 1) == dict.fromkeys(IDS, 0)
+    wire = bus_process.wire()
+    last_goal = max(i for i, e in enumerate(wire) if e.get("addr") == GOAL)
+    off = [i for i, e in enumerate(wire) if e["inst"] == "sync_write" and e["addr"] == TORQUE
+           and set(e["data"].values()) == {0}]
+    assert off and off[0] > last_goal
+
+
+# ---- servos not as configured, IDs and baud -------------------------------------------------
+
+
+def wrist_dev_is_xl430(tmp_path: Path) -> Path:
+    """The built-in configuration with an XL430-W250 on ID 9, for the fake bus to emulate."""
+    toml = tmp_path / "xl430.toml"
+    text = (REPO / "hw" / "arm9.toml").read_text()
+    toml.write_text(text.replace("[joints.wrist_dev]\n",
+                                 '[joints.wrist_dev]\nservo = "XL430-W250"\n'))
+    return toml
+
+
+@pytest.mark.parametrize("setting, words", [
+    ("missing", ("no reply from ID 5 (shoulder_rot) at 1000000 bps",)),
+    ("model", ("ID 9 (wrist_dev) is model 1060 (XL430-W250)",
+               "the configuration says XC330-T288 (model 1220)")),
+    ("hardware_error", ("ID 4 (shoulder_abd) reports a hardware error: overload",)),
+], ids=["missing-id", "other-model", "hardware-error"])
+def test_play_hw_exits_1_and_writes_nothing_when_the_servos_are_not_as_configured(
+        fake, tmp_path, motion_file, setting, words):
+    if setting == "missing":
+        bus_process = fake("--ids", "1-4,6-9")
+    elif setting == "model":
+        bus_process = fake("--config", str(wrist_dev_is_xl430(tmp_path)))
+    else:
+        bus_process = fake("--fault", "overload=4@0")
+        port, ph = bus_process.sdk()
+        ph.write1ByteTxRx(port, 4, TORQUE, 1)  # the overload strikes at torque on
+        deadline = time.monotonic() + 10
+        while bus_process.read(4, HARDWARE_ERROR, 1) != 0x20:
+            assert time.monotonic() < deadline, "the emulated overload never struck"
+            time.sleep(0.01)
+    start = len(bus_process.wire())
+    code, out, err = finished(styler_play(bus_process, tmp_path / "run.jsonl", "neutral",
+                                          motion_file))
+    assert code == 1, out + err
+    assert err.startswith("styler: bus: ") and err.count("\n") == 1 and "Traceback" not in err
+    for w in words:
+        assert w in err
+    assert "streaming" not in out and not (tmp_path / "run.jsonl").exists()
+    writes = [e for e in bus_process.wire()[start:] if "write" in e["inst"]]
+    assert writes == []  # verified before any setup: nothing written, no torque enabled
+
+
+def writes_at(entry: dict, addresses: range) -> bool:
+    """Whether a wire-log instruction writes (or resets) any of these control table bytes."""
+    if entry["inst"] == "factory_reset":
+        return True
+    spans = []
+    if entry["inst"] in ("write", "reg_write", "sync_write"):
+        spans.append((entry["addr"], entry["len"]))
+    elif entry["inst"] == "bulk_write":
+        spans += [(w["addr"], w["len"]) for w in entry["writes"]]
+    return any(a < addresses.stop and addresses.start < a + n for a, n in spans)
+
+
+def test_play_and_scan_never_change_a_servos_id_or_baud(fake, tmp_path, motion_file, capsys):
+    bus_process = fake("--baud", "4000000")  # not the configuration's 1 Mbps
+    before = {a: bus_process.registers(a, 1) for a in (SERVO_ID, BAUD_RATE)}
+    assert before == {SERVO_ID: {i: i for i in IDS}, BAUD_RATE: dict.fromkeys(IDS, 6)}
+    bus_process.hold()
+    code, out, err = finished(styler_play(bus_process, tmp_path / "run.jsonl", "neutral",
+                                          motion_file, "--baud", 4000000))
+    assert code == 0, out + err
+    for ids in ([], ["--ids", "1-12"]):  # broadcast ping, then one by one
+        code, out, _ = run(["servos", "scan", "--port", bus_process.path, "--baud", 4000000,
+                            *ids], capsys)
+        assert code == 0 and "4000000 bps" in out
+    assert {a: bus_process.registers(a, 1) for a in (SERVO_ID, BAUD_RATE)} == before
+    wire = bus_process.wire()
+    assert not [e for e in wire if writes_at(e, range(SERVO_ID, BAUD_RATE + 1))]
+    assert any(e["inst"] == "sync_write" and e["addr"] == GOAL for e in wire)  # it did play
+
+
 # ---- signals to the command -----------------------------------------------------------------
 
 
@@ -288,5 +448,11 @@ def test_play_hw_bad_input_is_one_line_and_exit_2_refusal_exit_1(tmp_path, motio
     assert code == 2 and err.count("\n") == 1 and "none.toml" in err
     fling = tmp_path / "fling.json"
     write_trajectory(sideways_fling(), fling)
-    code, out, _ = run(["play", "neutral", fling, *fast], capsys)
+    master, slave = os.openpty()  # options are checked first: a port that exists, silent
+    try:
+        code, out, _ = run(["play", "neutral", fling, "--hw", "--port", os.ttyname(slave)],
+                           capsys)
+    finally:
+        os.close(master)
+        os.close(slave)
     assert code == 1 and "refused:" in out and "nothing was sent" in out

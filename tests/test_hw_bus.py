@@ -8,11 +8,14 @@ from __future__ import annotations
 import json
 import math
 import os
+import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 import tomllib
+import tty
 from pathlib import Path
 
 import numpy as np
@@ -20,14 +23,19 @@ import pytest
 
 dxl = pytest.importorskip("dynamixel_sdk")
 
+from hw import protocol as p  # noqa: E402
 from hw.bus import (  # noqa: E402
+    FIRMWARE,
     Bus,
     BusError,
+    _Port,
     adapter_latency,
     decode_hardware_error,
     latency_warning,
 )
 from hw.config import default_config, parse_config  # noqa: E402
+from hw.fake.bus import FakeBus  # noqa: E402
+from hw.fake.control_table import FIRMWARE_VERSION  # noqa: E402
 from styler.robot.arm import JOINTS, load_arm  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -35,6 +43,8 @@ TORQUE, WATCHDOG, GOAL, PRESENT, HARDWARE_ERROR = 64, 98, 116, 132, 70
 TICKS_PER_RAD = 4096 / (2 * math.pi)
 HW_FAKE = ("-m", "hw.fake")
 STYLER_FAKE_BUS = ("-m", "styler.cli", "fake-bus")  # the same emulator, as users start it
+HARNESS_LATENCY_MS = 50.0
+"""Latency the tests' own SDK port allows the fake bus (a reply waits 102 ms)."""
 
 
 def env() -> dict[str, str]:
@@ -67,8 +77,10 @@ class FakeServos:
         self.port = None
 
     def sdk(self):
+        """An SDK port on the fake's pty whose replies may be late by up to 100 ms (a loaded
+        machine), so that a late reply is not taken for a silent servo."""
         if self.port is None:
-            self.port = dxl.PortHandler(self.path)
+            self.port = _Port(self.path, HARNESS_LATENCY_MS)
             assert self.port.openPort()
             self.ph = dxl.PacketHandler(2.0)
         return self.port, self.ph
@@ -197,6 +209,20 @@ def test_setup_writes_the_joint_limits_and_modes_and_holds_with_torque_on(fake):
     assert bus_process.goal_writes() == []
 
 
+def test_the_watchdog_is_armed_on_every_servo_at_once(fake):
+    # one by one, a servo armed first would hear nothing while a slow line arms the others,
+    # and trip before the first goal
+    bus_process = fake()
+    with Bus(default_config(), bus_process.path) as bus:
+        start = len(bus_process.wire())
+        bus.arm_watchdog()  # it reads the 10 back from every servo, or raises
+    after = bus_process.wire()[start:]
+    writes = [e for e in after if "write" in e["inst"]]
+    assert [(e["inst"], e["addr"], e["data"]) for e in writes] == [
+        ("sync_write", WATCHDOG, dict.fromkeys(map(str, range(1, 10)), v)) for v in (0, 10)]
+    assert after[2]["inst"] == "fast_sync_read" and after[2]["addr"] == WATCHDOG
+
+
 def test_model_mismatch_names_the_servo_and_both_models_and_enables_nothing(fake, tmp_path):
     bus_process = fake()
     config = config_with(tmp_path, joints__wrist_dev__servo="XL430-W250")
@@ -318,3 +344,67 @@ def test_packet_handler_matches_the_sdk():
         a, b = list(packet), list(packet)
         assert ours.addStuffing(a) == sdk.addStuffing(b)
         assert a == b
+
+
+# ---- late replies ---------------------------------------------------------------------------
+
+
+class LateReply(threading.Thread):
+    """The emulator on a pty in this process, where the first read of `address` from
+    `servo_id` misses its packet timeout: its reply goes out only when the read is retried,
+    followed shortly by the retry's own reply (what a loaded host or a slow adapter gives)."""
+
+    def __init__(self, servo_id: int, address: int):
+        super().__init__(daemon=True)
+        self.bus = FakeBus(default_config(), range(1, 10))
+        self.master, self.slave = os.openpty()
+        tty.setraw(self.slave)
+        self.path = os.ttyname(self.slave)
+        self.late = (servo_id, address)
+        self.held: list | None = None
+        self.done = False
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        reader = p.PacketReader()
+        t0 = time.perf_counter()
+        while not self.stopped.is_set():
+            if not select.select([self.master], [], [], 0.01)[0]:
+                continue
+            for packet in reader.feed(os.read(self.master, 4096)):
+                replies = [r.packet for r in self.bus.handle(packet, time.perf_counter() - t0)]
+                late = (isinstance(packet, p.Instruction) and packet.instruction == p.READ
+                        and (packet.id, packet.params[0]) == self.late and not self.done)
+                if late and self.held is None:
+                    self.held = replies  # the first try: no reply in time
+                    continue
+                if late:
+                    self.done = True
+                    os.write(self.master, b"".join(self.held))
+                    time.sleep(0.002)
+                for reply in replies:
+                    os.write(self.master, reply)
+
+    def close(self) -> None:
+        self.stopped.set()
+        self.join()
+        os.close(self.master)
+        os.close(self.slave)
+
+
+def test_a_late_reply_to_a_retried_read_does_not_answer_the_next_one():
+    # the firmware read of ID 1 is retried; its first reply (firmware 48 = 0x30) comes late,
+    # right before the Hardware Error Status read: taken for it, the servo would be refused
+    # for an "electrical shock, overload"
+    server = LateReply(1, FIRMWARE)
+    server.start()
+    try:
+        bus = Bus(default_config(), server.path, latency_ms=50)  # timeouts far beyond jitter
+        bus.open()
+        try:
+            bus.verify()
+        finally:
+            bus.close()
+        assert server.done and bus.firmware == dict.fromkeys(range(1, 10), FIRMWARE_VERSION)
+    finally:
+        server.close()

@@ -5,8 +5,8 @@ test_cli_hw.py; both share the helpers here."""
 from __future__ import annotations
 
 import json
-import os
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -68,14 +68,14 @@ def motion() -> Trajectory:
     return small_raise()
 
 
-def raise_and_stay() -> Trajectory:
-    """The arm 0.5 rad out sideways with the forearm turned, a 1.2 s min-jerk move from rest
-    that ends there, away from the rest pose (it passes the physics check)."""
+def raise_and_stay(abd: float = 0.5, pron: float = 0.4) -> Trajectory:
+    """The arm `abd` rad out sideways with the forearm turned by `pron`, a 1.2 s min-jerk move
+    from rest that ends there, away from the rest pose (it passes the physics check)."""
     rest = load_arm().rest_pose()
     t = np.linspace(0.0, 1.2, 121)
     u = t / 1.2
     delta = np.zeros(len(JOINTS))
-    delta[ABD], delta[PRON] = 0.5, 0.4
+    delta[ABD], delta[PRON] = abd, pron
     traj = Trajectory(t, rest + (u**3 * (10 - 15 * u + 6 * u**2))[:, None] * delta,
                       metadata={"name": "raise and stay"})
     assert check(traj).feasible
@@ -108,16 +108,16 @@ def assert_still(bus_process, ids) -> None:
 def assert_on_rate_grid(play: list[dict], trajectory: Trajectory, rate: float,
                         skipped: int) -> None:
     """The play phase's logged goals are the trajectory at k/rate, from 0 to its end (the last
-    one at the very end; slots skipped after an overrun aside), converted to ticks within one
-    tick."""
+    one at the very end; slots skipped after an overrun aside, the first one included),
+    converted to ticks within one tick."""
     t = np.array([c["t"] for c in play])
     k = t[:-1] * rate
     np.testing.assert_allclose(k, np.round(k), atol=1e-6)
     slots = math.ceil(trajectory.duration * rate - 1e-9) + 1  # k = 0 .. slots-1, the last clipped
     grid = np.append(np.round(k), slots - 1)
-    assert grid[0] == 0 and np.all(np.diff(grid) >= 1)
+    assert grid[0] >= 0 and np.all(np.diff(grid) >= 1)
     assert slots - len(play) <= skipped  # every slot not played was a skip, counted as one
-    assert t[0] == 0.0 and t[-1] == pytest.approx(trajectory.duration)
+    assert t[-1] == pytest.approx(trajectory.duration)
     goals = np.array([c["goal"] for c in play])
     assert np.abs(goals - ticks(trajectory.at(trajectory.times[0] + t))).max() <= 1
 

@@ -1,10 +1,14 @@
-"""The library API and the committed feasibility matrix."""
+"""The library API, the committed feasibility matrix and `styler matrix` on a small library."""
+
+import json
+import re
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from styler.errors import InputError
-from styler.library import Library, feasibility
+from styler.library import Library, catalog, feasibility
 from styler.library.prepare import Infeasible
 from styler.resources import data_dir, emotions_dir
 from styler.runtime import play
@@ -38,7 +42,7 @@ def test_style_check_play_by_name():
     sim = play(prepared, backend="sim")
     assert sim.qpos.shape[1] == 9
     with pytest.raises(Infeasible):
-        play(lib.check("knock", "angry", 2.0), backend="sim")
+        play(lib.check("knock", "excited", 2.0), backend="sim")
     with pytest.raises(InputError, match="backend"):
         play(prepared, backend="cloud")
 
@@ -59,8 +63,10 @@ def test_every_emotion_file_validates_and_names_its_data():
         t = read_transform(path)
         assert t.name == path.stem
         assert "Bandai Namco" in t.provenance.attribution and "NC" in t.provenance.license
-        assert len(t.provenance.sources) == 2 and all(len(s.sha256) == 64
-                                                      for s in t.provenance.sources)
+        sources = t.provenance.sources  # every pair of its style: neutral, emotional, ...
+        assert len(sources) >= 2 and len(sources) % 2 == 0
+        assert [s.role for s in sources] == ["neutral", "emotional"] * (len(sources) // 2)
+        assert all(len(s.sha256) == 64 for s in sources)
 
 
 @pytest.fixture(scope="module")
@@ -75,3 +81,79 @@ def test_the_committed_matrix_is_in_sync(cells):
 
 def test_nothing_is_infeasible_even_after_repair(cells):
     assert [c for c in cells if c.verdict == "no"] == []
+
+
+# ---- `styler matrix` on a small library --------------------------------------------------------
+
+
+def elbow_swing(folder, name: str, half: float) -> None:
+    """A gesture: rest, the elbow 1.2 rad up in `half` s, back to rest in `half` s."""
+    keyframes = [{"t": 0.0, "pose": "rest"}, {"t": half, "pose": {"elbow_flex": 1.2}},
+                 {"t": 2 * half, "pose": "rest"}]
+    (folder / f"{name}.json").write_text(json.dumps({
+        "format": "styler.gesture", "version": 1, "name": name, "rate": 100,
+        "description": f"the elbow up and back in {2 * half:g} s", "interpolation": "minjerk",
+        "keyframes": keyframes}))
+
+
+@pytest.fixture
+def small_library(tmp_path, monkeypatch):
+    """The built-in library replaced by one emotion (angry) and elbow swings of three speeds:
+    calm (feasible as is), brisk (about 1.3× too fast at intensity 1) and rush (about 2.2×)."""
+    gestures, emotions = tmp_path / "gestures", tmp_path / "emotions"
+    gestures.mkdir()
+    emotions.mkdir()
+    (emotions / "angry.json").write_text((emotions_dir() / "angry.json").read_text())
+    for name, half in (("calm", 1.0), ("brisk", 0.22), ("rush", 0.12)):
+        elbow_swing(gestures, name, half)
+    monkeypatch.setattr(catalog, "gestures_dir", lambda: gestures)  # the matrix's only inputs
+    monkeypatch.setattr(catalog, "emotions_dir", lambda: emotions)
+    return gestures
+
+
+def matrix_table(text: str, intensity: float) -> dict[str, str]:
+    """gesture → the angry cell's label in the table of one intensity."""
+    section = text.split(f"## Intensity {intensity:g}\n")[1].split("\n## ")[0]
+    rows = [line.split("|") for line in section.splitlines() if line.startswith("| ")][1:]
+    return {row[1].strip(): row[2].strip() for row in rows}
+
+
+def slowdown(label: str) -> float:
+    match = re.fullmatch(r"fix: (\d+\.\d+)× slower", label)
+    assert match, label
+    return float(match.group(1))
+
+
+def test_matrix_command_exits_1_only_for_a_pair_beyond_a_1_5x_slow_down(small_library, tmp_path,
+                                                                        capsys):
+    (small_library / "rush.json").rename(tmp_path / "rush.json")
+    code, out, _ = run_cli(["matrix", "--workers", "1"], capsys)
+    assert code == 0, out
+    at_one = matrix_table(out, 1.0)
+    assert list(at_one) == ["brisk", "calm"] and at_one["calm"] == "ok"
+    assert 1.0 < slowdown(at_one["brisk"]) <= feasibility.MAX_SLOWDOWN_AT_ONE  # fixed, allowed
+    assert "at intensity 1.0, 0 pairs need more than a 1.5× slow-down" in out
+
+    (tmp_path / "rush.json").rename(small_library / "rush.json")
+    output = tmp_path / "library.md"
+    code, out, _ = run_cli(["matrix", "--workers", "1", "-o", output], capsys)
+    assert code == 1 and out.strip() == f"{output}: written"
+    text = output.read_text()
+    at_one = matrix_table(text, 1.0)
+    assert list(at_one) == ["brisk", "calm", "rush"]
+    assert slowdown(at_one["rush"]) > feasibility.MAX_SLOWDOWN_AT_ONE
+    assert "at intensity 1.0, 1 pairs need more than a 1.5× slow-down" in text
+    assert slowdown(matrix_table(text, 1.5)["brisk"]) <= feasibility.MAX_SLOWDOWN_AT_ONE
+
+
+def test_only_intensity_1_counts_and_only_a_slow_down_of_at_most_1_5x():
+    def at(intensity, verdict, slowdown=1.0, after=None):
+        return feasibility.Cell("g", "e", intensity, verdict, slowdown,
+                                intensity if after is None and verdict == "fixed" else after)
+
+    assert feasibility.acceptable(at(1.0, "ok"))
+    assert feasibility.acceptable(at(1.0, "fixed", 1.5))
+    assert not feasibility.acceptable(at(1.0, "fixed", 1.51))
+    assert not feasibility.acceptable(at(1.0, "fixed", 1.0, after=0.9))  # a lower intensity
+    assert not feasibility.acceptable(at(1.0, "no"))
+    assert feasibility.acceptable(at(1.5, "no")) and feasibility.acceptable(at(0.5, "no"))
