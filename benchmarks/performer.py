@@ -141,13 +141,16 @@ def main() -> None:
         idle_cpu = 100 * (cpu_seconds(serve.pid) - c0) / (time.monotonic() - w0)
 
         # latency: when=now, one at a time, waiting for each started event
-        to_event, to_wire, started_ticks = [], [], []
+        to_event, to_wire, started_ticks, refused = [], [], [], []
         for k in range(args.requests):
             gesture, emotion = GESTURES[k % len(GESTURES)]
             sent = time.time()
             reply = post(url + "/perform", {"gesture": gesture, "emotion": emotion,
                                             "when": "now"})
             pid = reply.get("id")
+            if not pid or reply.get("state") == "refused":
+                refused.append(reply.get("error") or reply.get("reason", ""))
+                continue
             deadline = time.time() + 10
             while time.time() < deadline:
                 try:
@@ -196,6 +199,8 @@ def main() -> None:
     print(f"loop period jitter at 100 Hz under 10 req/s, {len(jitter)} periods: "
           f"p50 {pct(jitter, 50):.3f} ms, p99 {pct(jitter, 99):.3f} ms, max {jitter.max():.1f} ms "
           f"(aim p99 <= 2 ms: ratio {pct(jitter, 99) / 2:.2f})")
+    if refused:
+        print(f"{len(refused)} requests refused or failed, first: {refused[0]}")
     print(f"idle performer CPU: {idle_cpu:.1f} % of one core (sys.executable {sys.executable})")
 
 
