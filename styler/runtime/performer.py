@@ -24,7 +24,6 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any
@@ -126,10 +125,6 @@ class Mood:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready view."""
         return {"emotion": self.spec, "intensity": self.intensity, "ramp": self.ramp}
-
-
-class Refusal(Exception):
-    """A request the performer will not carry out (handled inside; the handle says why)."""
 
 
 class Performer:
@@ -821,5 +816,4 @@ def markers(motion: Trajectory) -> list[tuple[str, float]]:
     return [(str(name), float(t) - t0) for name, t in motion.metadata.get("markers", ())]
 
 
-Callback = Callable[[dict[str, Any]], None]
 __all__ = ["FINAL", "Mood", "Performance", "Performer", "Segment", "markers"]
