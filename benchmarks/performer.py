@@ -61,7 +61,7 @@ def wait_for_server(url: str, proc: subprocess.Popen, timeout: float = 120.0) ->
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise SystemExit(f"styler serve exited: {proc.stderr.read()}")
+            raise SystemExit(f"styler serve exited with {proc.returncode}")
         try:
             get(url + "/state")
             return
@@ -81,8 +81,12 @@ def stop(*procs: subprocess.Popen) -> None:
 
 
 def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system, s) of a process and its children (the control loop's)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    own = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    children = [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
+                for c in (task / "children").read_text().split()]
+    return own + sum(cpu_seconds(c) for c in children)
 
 
 def ticks_wall(log: Path) -> dict[int, float]:
@@ -108,22 +112,26 @@ def main() -> None:
     args = parser.parse_args()
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     tmp = Path(tempfile.mkdtemp(prefix="styler-bench-"))
+    # the fake bus prints its port, then nothing; the server's output goes to a file (an
+    # unread pipe would fill and block it)
     bus = subprocess.Popen(["styler", "fake-bus"], stdout=subprocess.PIPE, text=True, env=env)
     pty = bus.stdout.readline().strip()
+    out = open(tmp / "serve.out", "w")  # noqa: SIM115 (closed with the processes)
     time.sleep(3.0)  # the unpowered arm comes to rest on its stops
     port, log = free_port(), tmp / "goals.jsonl"
     serve = subprocess.Popen(["styler", "serve", "--hw", "--port", pty, "--http-port", str(port),
-                              "--log", str(log)], stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True, env=env)
+                              "--log", str(log)], stdout=out, stderr=subprocess.STDOUT,
+                             text=True, env=env)
     url = f"http://127.0.0.1:{port}"
     try:
         wait_for_server(url, serve)
         events: queue.Queue = queue.Queue()
         ws = connect(f"ws://127.0.0.1:{port}/events")
-        stop = threading.Event()
+        listening = threading.Event()
+        listening.set()
 
         def listen() -> None:
-            while not stop.is_set():
+            while listening.is_set():
                 try:
                     msg = ws.recv(timeout=0.5)
                 except TimeoutError:
@@ -142,6 +150,7 @@ def main() -> None:
 
         # latency: when=now, one at a time, waiting for each started event
         to_event, to_wire, started_ticks, refused = [], [], [], []
+        first_of_kind = []  # the first request of each pair styles it (no cache)
         for k in range(args.requests):
             gesture, emotion = GESTURES[k % len(GESTURES)]
             sent = time.time()
@@ -160,6 +169,7 @@ def main() -> None:
                 if event.get("id") == pid and event["event"] in ("started", "refused"):
                     if event["event"] == "started":
                         to_event.append(at - sent)
+                        first_of_kind.append(k < len(GESTURES))
                         started_ticks.append((sent, event.get("tick")))
                     break
             time.sleep(0.3 + 0.2 * (k % 3))  # cut in at different moments of the gesture
@@ -184,15 +194,22 @@ def main() -> None:
         wall = np.array([walls[t] for t in ticks])
         periods = np.diff(wall) / np.maximum(np.diff(np.array(ticks)), 1)
         jitter = np.abs(periods - 0.01) * 1e3
-        stop.set()
+        listening.clear()
         ws.close()
     finally:
         stop(serve, bus)
+        out.close()
 
     ms = 1e3
     print(f"latency POST /perform (when=now) -> started event, {len(to_event)} requests: "
           f"p50 {pct(to_event, 50) * ms:.1f} ms, p99 {pct(to_event, 99) * ms:.1f} ms "
           f"(aim p99 <= 100 ms: ratio {pct(to_event, 99) * ms / 100:.2f})")
+    warm = [x for x, first in zip(to_event, first_of_kind, strict=True) if not first]
+    cold = [x for x, first in zip(to_event, first_of_kind, strict=True) if first]
+    print(f"  of which {len(warm)} of a pair styled before: p50 {pct(warm, 50) * ms:.1f} ms, "
+          f"p99 {pct(warm, 99) * ms:.1f} ms, max {max(warm, default=0) * ms:.1f} ms; "
+          f"{len(cold)} first of their pair (styled, checked and repaired first): "
+          f"max {max(cold, default=0) * ms:.1f} ms")
     print(f"latency POST /perform (when=now) -> first new goal on the wire, {len(to_wire)}: "
           f"p50 {pct(to_wire, 50) * ms:.1f} ms, p99 {pct(to_wire, 99) * ms:.1f} ms "
           f"(ratio {pct(to_wire, 99) * ms / 100:.2f})")
@@ -201,7 +218,8 @@ def main() -> None:
           f"(aim p99 <= 2 ms: ratio {pct(jitter, 99) / 2:.2f})")
     if refused:
         print(f"{len(refused)} requests refused or failed, first: {refused[0]}")
-    print(f"idle performer CPU: {idle_cpu:.1f} % of one core (sys.executable {sys.executable})")
+    print(f"idle performer CPU (server and control loop): {idle_cpu:.1f} % of one core "
+          f"(sys.executable {sys.executable})")
 
 
 if __name__ == "__main__":

@@ -32,10 +32,14 @@ EMOTIONS = [None, "angry", "sad", "happy", "tired", "proud", "excited", "angry@0
 
 
 def rss_mb(pid: int) -> float:
+    """Resident memory (MB) of a process and its children (the control loop's)."""
+    own = float("nan")
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return float("nan")
+            own = int(line.split()[1]) / 1024
+    children = [int(c) for task in Path(f"/proc/{pid}/task").iterdir()
+                for c in (task / "children").read_text().split()]
+    return own + sum(rss_mb(c) for c in children)
 
 
 def main() -> None:
@@ -50,9 +54,10 @@ def main() -> None:
     pty = bus.stdout.readline().strip()
     time.sleep(3.0)  # the unpowered arm rests on its stops
     port, log = free_port(), tmp / "goals.jsonl"
+    out = open(tmp / "serve.out", "w")  # noqa: SIM115 (closed with the processes)
     serve = subprocess.Popen(["styler", "serve", "--hw", "--port", pty, "--http-port", str(port),
-                              "--log", str(log)], stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True, env=env)
+                              "--log", str(log)], stdout=out, stderr=subprocess.STDOUT,
+                             text=True, env=env)
     url = f"http://127.0.0.1:{port}"
     states: Counter = Counter()
     faults: list[dict] = []
@@ -110,6 +115,7 @@ def main() -> None:
         ws.close()
     finally:
         stop(serve, bus)
+        out.close()
 
     config = load_config()
     lo, hi = config.limit_ticks()
@@ -131,7 +137,9 @@ def main() -> None:
     print(f"faults: {len(faults)} {faults[:1]}")
     print(f"goals: {len(goals)} ticks, {outside} values outside the joint limits, {jumps} "
           f"per-tick steps faster than no-load speed (largest step {worst:.2f} of it)")
-    print("server RSS (MB) over time: " + ", ".join(f"{t:.0f}s {m:.0f}" for t, m in memory))
+    print(f"server output: {(tmp / 'serve.out').read_text().strip()!r}")
+    print("server RSS (MB, with its control loop) over time: "
+          + ", ".join(f"{t:.0f}s {m:.0f}" for t, m in memory))
     if len(memory) > 2:
         print(f"memory growth from the first sample: {memory[-1][1] - memory[1][1]:+.1f} MB")
 

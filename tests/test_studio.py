@@ -325,19 +325,19 @@ def test_hardware_health_is_reported_per_servo():
     n = len(config.joints)
     errors = np.zeros(n, int)
     errors[2] = 0x24  # overheating + overload
-    backend = SimpleNamespace(name="hw", config=config, port="/dev/ttyFAKE", health=Feedback(
-        np.zeros(n), np.full(n, 41.0), None, errors))
+    backend = SimpleNamespace(name="hw", config=config, port="/dev/ttyFAKE")
+    health = Feedback(np.zeros(n), np.full(n, 41.0), None, errors)
     state = {"running": False, "fault": "hardware alert; all servos holding position"}
-    doc = _hardware(SimpleNamespace(backend=backend, state=lambda: state))
+    doc = _hardware(SimpleNamespace(backend=backend, health=health, state=lambda: state))
     assert doc["fault"] == state["fault"] and doc["running"] is False and doc["read"]
     third = doc["servos"][2]
     assert third["errors"] == ["overheating", "overload"] and third["temperature"] == 41.0
     assert all(s["errors"] == [] for k, s in enumerate(doc["servos"]) if k != 2)
-    backend.health = None
     assert all(s["hardware_error"] is None for s in _hardware(
-        SimpleNamespace(backend=backend, state=lambda: state))["servos"])
+        SimpleNamespace(backend=backend, health=None, state=lambda: state))["servos"])
     sim = SimpleNamespace(name="sim")
-    assert _hardware(SimpleNamespace(backend=sim, state=lambda: state))["servos"] is None
+    assert _hardware(SimpleNamespace(backend=sim, health=None,
+                                     state=lambda: state))["servos"] is None
 
 
 def screenshot(path: str) -> None:

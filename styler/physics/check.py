@@ -26,7 +26,6 @@ servos held the first pose long enough to settle, and hold the last pose on afte
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields
@@ -39,6 +38,7 @@ from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
 from styler.physics import heat
 from styler.physics.sim import simulate
+from styler.physics.variants import scratch, variant
 from styler.robot.arm import JOINTS, Arm, load_arm
 
 KINDS: tuple[str, ...] = (
@@ -447,11 +447,10 @@ def _spline(trajectory: Trajectory, cutoff: float | None) -> Callable:
 
 
 def _profile(arm: Arm, times, q, qd, qdd, derate: float) -> TorqueProfile:
-    model = copy.copy(arm.model)
     off = mujoco.mjtDisableBit
-    model.opt.disableflags |= (int(off.mjDSBL_LIMIT) | int(off.mjDSBL_CONTACT)
-                               | int(off.mjDSBL_FRICTIONLOSS) | int(off.mjDSBL_DAMPER))
-    data = mujoco.MjData(model)
+    model = variant(arm.model, int(off.mjDSBL_LIMIT) | int(off.mjDSBL_CONTACT)
+                    | int(off.mjDSBL_FRICTIONLOSS) | int(off.mjDSBL_DAMPER))
+    data = scratch(model)
     qadr, dadr = arm.qpos_index, arm.dof_index
     qpos = np.tile(model.qpos0, (len(times), 1))
     qpos[:, qadr] = q
@@ -484,7 +483,7 @@ def _contacts_and_hand(arm: Arm, q: np.ndarray, tolerance: float):
     """Penetrations deeper than `tolerance` by geom pair ({"a/b": (mask, depth)}) and the hand
     site's path (n, 3), from MuJoCo's collision detection at each sample."""
     model = arm.model
-    data = mujoco.MjData(model)
+    data = scratch(model)
     qpos = np.tile(model.qpos0, (len(q), 1))
     qpos[:, arm.qpos_index] = q
     site = model.site(HAND_SITE).id

@@ -9,7 +9,6 @@ clamped at ±stall torque like the PWM limit, joint damping = back-EMF slope).
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import mujoco
@@ -18,6 +17,7 @@ from mujoco import rollout
 
 from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
+from styler.physics.variants import scratch, variant
 from styler.robot.arm import JOINTS, Arm, load_arm
 
 EQUILIBRIUM_ITERATIONS = 20
@@ -75,8 +75,7 @@ def simulate(
         raise InputError(f"must be non-negative, got {hold:g} s", field="hold")
     model = arm.model
     if not contacts:
-        model = copy.copy(model)
-        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        model = variant(model, int(mujoco.mjtDisableBit.mjDSBL_CONTACT))
     dt = float(model.opt.timestep)
     qadr, dadr, act = arm.qpos_index, arm.dof_index, _actuators(arm)
     t0 = float(trajectory.times[0])
@@ -93,7 +92,7 @@ def simulate(
         q_start = np.asarray(start, dtype=float)
         if q_start.shape != (len(qadr),):
             raise InputError(f"shape {q_start.shape}, expected ({len(qadr)},)", field="start")
-    data = mujoco.MjData(model)
+    data = scratch(model)
     data.qpos[qadr] = q_start
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.empty(mujoco.mj_stateSize(model, spec))
@@ -166,7 +165,7 @@ def _equilibrium(arm: Arm, goal: np.ndarray) -> np.ndarray:
     act = _actuators(arm)
     kp = model.actuator_gainprm[act, 0]
     limit = np.abs(model.actuator_forcerange[act]).max(axis=1)
-    data = mujoco.MjData(model)
+    data = scratch(model)
     qadr, dadr = arm.qpos_index, arm.dof_index
     lo, hi = arm.lower, arm.upper
     stiffness = model.jnt_stiffness[[model.joint(j).id for j in JOINTS]]

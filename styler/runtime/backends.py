@@ -79,18 +79,21 @@ class SimBackend:
 
     def __init__(self, arm: Arm | None = None, rested: bool = True, *,
                  log: str | Path | None = None):
-        self.arm = arm or load_arm()
+        self.arm = arm  # None: the built-in arm, loaded at open (a light copy to pass around)
         self.rested = rested
         self.log_path = log
         self._log: IO[str] | None = None
         self.ticks = 0
-        self.model = copy.copy(self.arm.model)
-        self.data = mujoco.MjData(self.model)
-        self._q, self._v = self.arm.qpos_index, self.arm.dof_index
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
         self._clock: float | None = None
         self._goal: np.ndarray | None = None
 
     def open(self) -> np.ndarray:
+        self.arm = self.arm or load_arm()
+        self.model = copy.copy(self.arm.model)
+        self.data = mujoco.MjData(self.model)
+        self._q = self.arm.qpos_index
         rest = self.arm.rest_pose()
         self.data.qpos[self._q] = rest
         mujoco.mj_forward(self.model, self.data)
@@ -116,11 +119,12 @@ class SimBackend:
         for _ in range(steps):
             mujoco.mj_step(self.model, self.data)
         self._clock += steps * dt if steps < round(0.25 / dt) else now - self._clock
+        wall = time.time()
         self.data.ctrl[:] = np.clip(goal, self.arm.lower, self.arm.upper)
         self._goal = self.data.ctrl.copy()
         pose = self.data.qpos[self._q].copy()
         if self._log is not None:
-            _write_log(self._log, self.ticks, tick, self._goal, pose)
+            _write_log(self._log, wall, self.ticks, tick, self._goal, pose)
         self.ticks += 1
         return Feedback(pose)
 
@@ -165,6 +169,7 @@ class HwBackend:
 
     def send(self, goal: np.ndarray, tick: int | None = None) -> Feedback:
         bus, sup = self.bus, self.supervisor
+        wall = time.time()
         try:
             sent = bus.write_goals(self.config.to_ticks(goal))
             reading = bus.read(health=self.ticks % HEALTH_EVERY == 0)
@@ -175,7 +180,7 @@ class HwBackend:
             raise BackendFault("port", f"serial port lost ({e}); "
                                f"{then.removeprefix('the port is lost; ')}", "unknown") from None
         if self._log is not None:
-            _write_log(self._log, self.ticks, tick, sent, reading.ticks, reading.ok,
+            _write_log(self._log, wall, self.ticks, tick, sent, reading.ticks, reading.ok,
                        reading.comm)
         self.ticks += 1
         _, fault = sup.feed(reading, sent)
@@ -223,14 +228,14 @@ def _open_log(path: str | Path | None) -> IO[str] | None:
     return None if path is None else open(path, "w", encoding="utf-8", buffering=1)
 
 
-def _write_log(log: IO[str], cycle: int, tick: int | None, goal: np.ndarray,
+def _write_log(log: IO[str], wall: float, cycle: int, tick: int | None, goal: np.ndarray,
                present: np.ndarray, ok: np.ndarray | None = None,
                comm: str | None = None) -> None:
-    """One JSON line: the cycle (sends so far), the caller's control tick, wall time, the goal
-    sent and the position read (None: unread); position register ticks on the bus, radians
-    in the simulation."""
+    """One JSON line: the cycle (sends so far), the caller's control tick, the wall time the
+    goal was written, the goal sent and the position read (None: unread); position register
+    ticks on the bus, radians in the simulation."""
     cast = int if goal.dtype.kind in "iu" else float
-    line = {"cycle": cycle, "tick": tick, "wall": round(time.time(), 6),
+    line = {"cycle": cycle, "tick": tick, "wall": round(wall, 6),
             "goal": [cast(v) for v in goal],
             "present": [cast(v) if ok is None or ok[k] else None
                         for k, v in enumerate(present)]}

@@ -1,9 +1,10 @@
 """The performer: styler as the live motion runtime of a social robot.
 
-One control loop (a thread) owns the backend and sends one goal per tick from the *plan*: goal
-samples already styled, bridged and physics-checked. Every other call is thread-safe, plans in
-the caller's thread or the planner's, and only commits finished, checked samples to the plan,
-`lead` seconds ahead of the loop, so the loop never waits for a check.
+One control loop (styler.runtime.loop, a process of its own) owns the backend and sends one goal
+per tick from the *plan*: goal samples already styled, bridged and physics-checked, written
+ahead into the loop's ring. Every other call is thread-safe, plans in the caller's thread or the
+planner's, and only commits finished, checked samples to the plan, `lead` seconds ahead of the
+loop, so the loop never waits for a check.
 
     perform(gesture, emotion, intensity, when="queue" | "now" | "if_idle", blend=0.3)
     set_mood(emotion | None, intensity, ramp, restyle="next" | "now")
@@ -20,7 +21,6 @@ from __future__ import annotations
 
 import math
 import queue
-import sys
 import threading
 import time
 from collections import deque
@@ -30,7 +30,6 @@ from typing import Any
 
 import numpy as np
 
-from hw.stream import wait_until
 from styler.errors import InputError
 from styler.library import Library
 from styler.library.prepare import Prepared, prepare
@@ -39,8 +38,9 @@ from styler.motion.transition import at_rest, bridge, bridge_duration, state_at
 from styler.physics import heat
 from styler.physics.check import CheckLimits, Report, Violation, check, required_torque
 from styler.robot.arm import JOINTS, Arm, load_arm
-from styler.runtime.backends import Backend, BackendFault
+from styler.runtime.backends import Backend, BackendFault, Feedback
 from styler.runtime.idle import breath
+from styler.runtime.loop import GoalStats, Loop
 from styler.runtime.performance import FINAL, WHEN, Performance
 from styler.style.transform import MAX_INTENSITY, Blend
 
@@ -80,10 +80,11 @@ JOIN = 1.0
 PLANNER_WAKE = 0.02
 """s between the planner's looks at the plan when nothing asks it."""
 
-SWITCH_INTERVAL = 0.0005
-"""s, the interpreter's thread switch interval while a performer runs (Python's default is
-5 ms): the loop waits that long for the GIL while planning runs Python code, past the bus's
-reply timeout (10 ms on a pty) after a few waits, and past the period's jitter budget."""
+WINDOW = 200
+"""Ticks of the plan written ahead into the loop's ring (topped up as the loop goes)."""
+
+ESTOP_WAIT = 5.0
+"""s an estop waits for the loop to confirm the safe state."""
 
 
 @dataclass(eq=False)
@@ -100,16 +101,6 @@ class Segment:
     def end(self) -> int:
         """First tick after the segment."""
         return self.start + len(self.goals)
-
-
-@dataclass
-class GoalStats:
-    """Figures of the goals the loop has sent (see `Performer._count`)."""
-
-    max_step: np.ndarray  # rad per tick, per joint
-    outside: int = 0  # goals with a joint outside its range
-    ticks: int = 0
-    last: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -150,7 +141,10 @@ class Performer:
         self._plan: deque[Segment] = deque()
         self._pending: deque[Performance] = deque()
         self._performances: dict[str, Performance] = {}
-        self._tick = 0  # the next tick the loop sends
+        self._control: Loop | None = None
+        self._written = 0  # the plan is in the loop's ring up to this tick
+        self._estopped: queue.SimpleQueue = queue.SimpleQueue()
+        self.health: Feedback | None = None  # the backend's last servo health reading
         self._hold: np.ndarray | None = None  # goal held when the plan runs out
         self._playing: Performance | None = None
         self._mood = Mood()
@@ -168,23 +162,25 @@ class Performer:
         self._heat = np.zeros(len(JOINTS))
         self._t0 = 0.0
         self._threads: list[threading.Thread] = []
-        self.periods: deque[float] = deque(maxlen=100_000)  # measured loop periods, s
-        self.stats = GoalStats(np.zeros(len(JOINTS)))
         self._planning = LEAD  # s, recent planning time of a commit (moving average)
         self._mood_cache: dict[tuple, Prepared] = {}
+        self._torques: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache_lock = threading.Lock()  # the caches are filled outside self._lock
         self.stopped = threading.Event()  # set when the loop has ended
 
     # ---- lifecycle ----------------------------------------------------------------------
 
     def start(self) -> Performer:
-        """Open the backend (from a rested arm: its present pose) and start the loop."""
-        sys.setswitchinterval(min(sys.getswitchinterval(), SWITCH_INTERVAL))
-        present = self.backend.open()
+        """Start the loop's process, which opens the backend (from a rested arm: its present
+        pose); the backend's errors are raised here."""
+        self._control = Loop(self.backend, self.rate, self.arm.lower, self.arm.upper)
+        present = self._control.start()
         self._hold = np.clip(present, self.arm.lower, self.arm.upper)
         self._pose = present
         self._running = True
         self._t0 = time.perf_counter()
-        for target, name in ((self._loop, "performer-loop"), (self._planner, "performer-plan"),
+        for target, name in ((self._follow, "performer-follow"),
+                             (self._planner, "performer-plan"),
                              (self._dispatch, "performer-events")):
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
@@ -202,10 +198,23 @@ class Performer:
         self._running = False
         self._closed = True
         self._wake.set()
+        if self._control is not None:
+            self._control.send("close")
         for thread in self._threads:
             if thread is not threading.current_thread():
                 thread.join(timeout=5.0)
-        self.backend.close()
+        if self._control is not None:
+            self._control.join(5.0)
+
+    @property
+    def stats(self) -> GoalStats:
+        """Figures of the goals the loop has sent (largest step, goals outside the ranges)."""
+        return self._control.stats() if self._control else GoalStats(np.zeros(len(JOINTS)))
+
+    @property
+    def _tick(self) -> int:
+        """The next tick the loop sends."""
+        return self._control.next_tick if self._control else 0
 
     @property
     def now(self) -> float:
@@ -305,9 +314,13 @@ class Performer:
         """The backend's safe state at once (hold or torque off); the performer ends."""
         with self._lock:
             self._running = False
-        self.stopped.wait(1.0)  # the loop's last send is over: the bus is free for the stop
+        state = "safe state unknown: the control loop has gone"
+        if self._control is not None and self._control.send("estop"):
+            try:
+                state = self._estopped.get(timeout=ESTOP_WAIT)
+            except queue.Empty:
+                state = "safe state unknown: the control loop did not answer"
         with self._lock:
-            state = self.backend.safe_stop()
             for handle in self._unfinished():
                 self._end(handle, "cancelled", "emergency stop")
             self._plan.clear()
@@ -373,9 +386,10 @@ class Performer:
         if cached is None:
             cached = prepare(self.library.gesture(handle.gesture), blend, handle.intensity,
                              fix=True, limits=self.limits, arm=self.arm)
-            self._mood_cache[key] = cached
-            if len(self._mood_cache) > 64:
-                self._mood_cache.pop(next(iter(self._mood_cache)))
+            with self._cache_lock:
+                self._mood_cache[key] = cached
+                if len(self._mood_cache) > 64:
+                    self._mood_cache.pop(next(iter(self._mood_cache)))
         return cached, name
 
     def _accept(self, handle: Performance, prepared: Prepared) -> bool:
@@ -423,8 +437,9 @@ class Performer:
         return at_rest(last)
 
     def _cut(self, tick: int) -> None:
-        """Drop every committed sample from `tick` on; performances that lose their segment
-        are cancelled unless they are being replaced by the caller."""
+        """Drop every committed sample from `tick` on (and from the loop's ring)."""
+        self._control.clear(tick, self._written)
+        self._written = min(self._written, tick)
         kept: deque[Segment] = deque()
         for seg in self._plan:
             if seg.end <= tick:
@@ -464,21 +479,24 @@ class Performer:
     def _checked(self, entry: Trajectory, body: np.ndarray) -> Report:
         """The physics check of a segment as it will be streamed: the entry and the first JOIN
         s of the body checked in full (simulated servos included); the rest of the body was
-        checked when it was prepared, as streamed, so only its heat is new: that is computed
-        over the whole segment from the session's estimate (a heat violation if it would
-        exceed the rating), and the report's heat and heat_end are the segment's."""
-        goals = np.vstack([self._samples(entry)[:-1], body])
+        checked when it was prepared, as streamed, so only its heat is new: that goes on from
+        the join's end over the body's own torques (a heat violation if it would exceed the
+        rating), and the report's heat and heat_end are the whole segment's."""
+        lead_in = self._samples(entry)[:-1]
+        goals = np.vstack([lead_in, body])
         times = np.arange(len(goals)) / self.rate
         limits = replace(self.limits, margin=0.0)
-        n = min(len(goals), len(entry) + round(JOIN * self.rate))
+        n = min(len(goals), len(lead_in) + 1 + round(JOIN * self.rate))
         join = check(Trajectory(times[:n], goals[:n]), self.arm,
                      limits=replace(limits, heat_after="none"), heat_start=self._heat)
         if not join.feasible or n == len(goals):
             return join
-        t, tau = required_torque(Trajectory(times, goals), self.arm, limits)
+        t, tau = self._torque(body)
+        after = t >= (n - 1 - len(lead_in)) / self.rate - 1e-9  # from the join's last sample
+        t = t[after] + len(lead_in) / self.rate
         continuous = np.array([servo.continuous_torque for servo in self.arm.servos])
-        warm = heat.heat(t, tau, continuous, self._heat)
-        peak = warm.max(axis=0)
+        warm = heat.heat(t, tau[after], continuous, [j.heat_end for j in join.joints])
+        peak = np.maximum(warm.max(axis=0), [j.heat for j in join.joints])
         report = replace(join, duration=float(times[-1]), joints=tuple(
             replace(j, heat=float(h), heat_end=float(e))
             for j, h, e in zip(join.joints, peak, warm[-1], strict=True)))
@@ -487,6 +505,21 @@ class Performer:
                           0.0, 1, float(t[np.argmax(warm[:, k])]))
                 for k, name in enumerate(JOINTS) if peak[k] > 1.0]
         return replace(report, feasible=False, violations=tuple(over)) if over else report
+
+    def _torque(self, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Check times (s from the body's start) and required torques of a body's goals, as
+        the check computes them (kept for the bodies seen lately: a gesture's are the same
+        whatever its entry)."""
+        key = hash(body.tobytes())
+        hit = self._torques.get(key)
+        if hit is None:
+            times = np.arange(len(body)) / self.rate
+            hit = required_torque(Trajectory(times, body), self.arm, self.limits)
+            with self._cache_lock:
+                self._torques[key] = hit
+                if len(self._torques) > 64:
+                    self._torques.pop(next(iter(self._torques)))
+        return hit
 
     def _commit_next(self, cut_in: bool = False) -> None:
         """Commit the next pending performance: at once (cut-in) or when the plan ends. A plan
@@ -582,6 +615,7 @@ class Performer:
             events.append((offset + len(body) - 1, {"event": "done"}))
             self._plan.append(Segment("gesture", splice, np.vstack([entry_goals, body]),
                                       handle, events))
+            self._publish()
             self._heat = np.array([j.heat_end for j in report.joints])
             self._idle_paused = False
 
@@ -625,6 +659,7 @@ class Performer:
             self._cut(splice)
             self._plan.append(Segment("stop", splice, goals, None,
                                       [(len(goals) - 1, {"event": "stopped"})]))
+            self._publish()
 
     def _planner(self) -> None:
         """Commit what comes next as the plan runs out: a queued gesture, else a breath."""
@@ -676,58 +711,54 @@ class Performer:
                 return
             goals = np.vstack([self._samples(entry)[:-1], body])
             self._plan.append(Segment("idle", splice, goals))
+            self._publish()
             self._heat = np.array([j.heat_end for j in report.joints])
 
-    # ---- the control loop -----------------------------------------------------------------
+    # ---- following the loop ---------------------------------------------------------------
 
-    def _loop(self) -> None:
-        dt = 1.0 / self.rate
-        next_time = time.perf_counter()
-        last = None
-        while self._running:
-            wait_until(next_time)
-            start = time.perf_counter()
-            if last is not None:
-                self.periods.append(start - last)
-            last = start
-            late = int((start - next_time) / dt)
-            with self._lock:
-                if not self._running:
-                    break
-                tick = self._tick
-                goal, events = self._goal(tick)
-                self._tick = tick + 1 + late  # an overrun skips ticks: the plan stays on time
-            self._count(goal)
-            try:
-                feedback = self.backend.send(goal, tick)
-            except BackendFault as fault:
-                self._on_fault(fault)
-                break
-            pose = feedback.pose
-            with self._lock:
-                self._velocity = (pose - self._pose) * self.rate if np.all(
-                    np.isfinite(self._pose)) else np.zeros_like(pose)
-                self._pose = pose
-                for handle, event in events:
-                    self._on_event(handle, event)
-            if late:
-                next_time += late * dt
-            next_time += dt
+    def _follow(self) -> None:
+        """Follow the loop's reports: each sent tick brings the measured pose, the events due
+        and the plan's finished segments, and tops up the goals written ahead; then a fault,
+        an estop's answer or the loop's end."""
+        last: tuple[int, np.ndarray] | None = None
+        while (report := self._control.recv()) is not None:
+            kind = report[0]
+            if kind == "tick":
+                tick, pose = report[1], report[3]
+                if len(report) > 4:
+                    self.health = report[4]
+                with self._lock:
+                    self._velocity = (pose - last[1]) * self.rate / max(tick - last[0], 1) \
+                        if last is not None and np.all(np.isfinite(last[1])) \
+                        else np.zeros_like(pose)
+                    self._pose, last = pose, (tick, pose)
+                    for handle, event in self._due(tick):
+                        self._on_event(handle, event)
+                    if self._written < tick + WINDOW // 2:
+                        self._publish()
+            elif kind == "fault":
+                self._on_fault(BackendFault(*report[1:]))
+            elif kind == "estopped":
+                self._estopped.put(report[1])
+            elif kind == "ended":
+                self.stopped.set()
+        if not self._closed and self._fault is None:
+            self._on_fault(BackendFault("loop", "the control loop's process ended", "unknown"))
         self.stopped.set()
 
-    def _count(self, goal: np.ndarray) -> None:
-        """Keep the goal stream's figures: largest per-tick step per joint, goals outside the
-        joint ranges (the backends clamp them at the wire; a correct plan has none)."""
-        stats = self.stats
-        if stats.last is not None:
-            np.maximum(stats.max_step, np.abs(goal - stats.last), out=stats.max_step)
-        stats.outside += int(np.any((goal < self.arm.lower - 1e-9)
-                                    | (goal > self.arm.upper + 1e-9)))
-        stats.ticks += 1
-        stats.last = goal
+    def _publish(self) -> None:
+        """Write the plan into the loop's ring, up to WINDOW ticks ahead of it (lock held)."""
+        now = self._tick
+        first = max(self._written, now)
+        end = min(now + WINDOW, max((s.end for s in self._plan), default=first))
+        for seg in self._plan:
+            a, b = max(seg.start, first), min(seg.end, end)
+            if a < b:
+                self._control.write(a, seg.goals[a - seg.start: b - seg.start])
+        self._written = max(self._written, end)
 
-    def _goal(self, tick: int) -> tuple[np.ndarray, list]:
-        """This tick's goal and the events due (lock held): drops finished segments."""
+    def _due(self, tick: int) -> list:
+        """The events due now that `tick` was sent (lock held): drops finished segments."""
         events = []
         # each event goes out once, at its tick or, when an overrun skipped that tick, at the
         # first tick after it; emitted events leave the segment
@@ -737,13 +768,13 @@ class Performer:
             done.events = []
             self._hold = done.goals[-1]
         if not self._plan or self._plan[0].start > tick:
-            return self._hold, events
+            return events
         seg = self._plan[0]
         k = tick - seg.start
         if any(j <= k for j, _ in seg.events):
             events += [(seg.performance, {**e, "tick": tick}) for j, e in seg.events if j <= k]
             seg.events = [(j, e) for j, e in seg.events if j > k]
-        return seg.goals[k], events
+        return events
 
     def _on_event(self, handle: Performance | None, event: dict[str, Any]) -> None:
         kind = event["event"]

@@ -239,7 +239,7 @@ def _hardware(performer) -> dict[str, Any]:
         return doc
     from hw.bus import decode_hardware_error
 
-    health = getattr(backend, "health", None)
+    health = performer.health
     servos = []
     for k, servo in enumerate(backend.config.joints):
         entry: dict[str, Any] = {"joint": servo.joint, "id": servo.id, "hardware_error": None,
