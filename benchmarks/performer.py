@@ -2,7 +2,7 @@
 ratios to the aims, asserts nothing.
 
 Starts `styler fake-bus`, lets the unpowered arm rest, starts `styler serve --hw` on it with a
-per-tick goal log, then:
+per-tick goal log, waits for it to have prepared the library ahead, then:
   * latency: N requests `POST /perform` with when=now; for each, from sending the request to the
     `started` event on `WS /events`, and to the first new goal on the wire (the goal log's wall
     time of the tick the event names); p50 and p99 (aim p99 ≤ 100 ms);
@@ -142,6 +142,12 @@ def main() -> None:
 
         threading.Thread(target=listen, daemon=True).start()
 
+        # the server styles and checks every gesture × emotion pair in the background first
+        began = time.monotonic()
+        while (ahead := get(url + "/state")["prepared_ahead"])[0] < ahead[1]:
+            time.sleep(0.5)
+        ahead_s = time.monotonic() - began
+
         # idle CPU
         time.sleep(2.0)
         c0, w0 = cpu_seconds(serve.pid), time.monotonic()
@@ -201,6 +207,8 @@ def main() -> None:
         out.close()
 
     ms = 1e3
+    print(f"prepared ahead: {ahead[1]} gesture x emotion pairs in {ahead_s:.1f} s after the "
+          "server answered")
     print(f"latency POST /perform (when=now) -> started event, {len(to_event)} requests: "
           f"p50 {pct(to_event, 50) * ms:.1f} ms, p99 {pct(to_event, 99) * ms:.1f} ms "
           f"(aim p99 <= 100 ms: ratio {pct(to_event, 99) * ms / 100:.2f})")

@@ -35,7 +35,7 @@ def goals(log) -> tuple[np.ndarray, np.ndarray]:
 @pytest.fixture
 def performer(tmp_path):
     log = tmp_path / "goals.jsonl"
-    with Performer(SimBackend(log=log)) as p:
+    with Performer(SimBackend(log=log), prepare_ahead=False) as p:
         p.log = log
         yield p
 
@@ -111,7 +111,7 @@ def test_a_session_that_used_up_the_heat_budget_is_refused():
     """Heat carries over the session: servos whose estimate is past their rating (after a long
     strenuous session) refuse the next gesture, while the same gesture from a cool arm plays;
     and a gesture lighter than the rating cools servos that were at it."""
-    with Performer(SimBackend(), idle=False) as performer:
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
         cool = performer.perform("wave", "angry")
         assert cool.wait(WAIT) == "done"
         performer._heat = np.full(len(performer._heat), 1.05)  # after a strenuous session
@@ -122,3 +122,22 @@ def test_a_session_that_used_up_the_heat_budget_is_refused():
         light = performer.perform("bow", "proud")  # every joint below 0.7 of its rating
         assert light.wait(WAIT) == "done"
         assert np.all(performer._heat < 0.99)
+
+
+def test_pairs_prepared_ahead_are_not_styled_again_when_asked(tmp_path):
+    """With prepare_ahead, every gesture × emotion pair of the library is styled and checked
+    in the background: once it says so, a first request of a pair finds it ready (no new
+    styling), and one the library does not hold (a blend) is still styled on request."""
+    from styler.library import Library
+    from styler.runtime.performer import Performer as P
+
+    library = Library()
+    with P(SimBackend(), idle=False, library=library) as performer:
+        assert performer.prepared_ahead.wait(600.0)  # a hang guard only
+        done, total = performer.state()["prepared_ahead"]
+        assert done == total == len(library.gesture_names()) * len(library.emotion_names())
+        misses = P._prepared.cache_info().misses
+        wave = performer.perform("wave", "sad")
+        assert P._prepared.cache_info().misses == misses and wave.duration
+        performer.perform("knock", "angry@0.6+tired@0.4")
+        assert P._prepared.cache_info().misses == misses + 1

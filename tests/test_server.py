@@ -155,7 +155,7 @@ class Server:
         self.lines = JsonLines(self.log)
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "styler.cli", "serve", *map(str, args), "--http-port",
-             str(self.port), "--log", str(self.log)], cwd=REPO, env=env(),
+             str(self.port), "--log", str(self.log), "--no-prepare-ahead"], cwd=REPO, env=env(),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         favour(self.proc)
         self.state = wait_until(self._state, "answer to GET /state", self.proc)

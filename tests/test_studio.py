@@ -91,8 +91,8 @@ class Server:
         self.url = f"http://127.0.0.1:{free_port()}"
         env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "styler.cli", "serve", "--sim", *args, "--http-port",
-             self.url.rsplit(":", 1)[1]], cwd=REPO, env=env, stdout=subprocess.PIPE,
+            [sys.executable, "-m", "styler.cli", "serve", "--sim", "--no-prepare-ahead", *args,
+             "--http-port", self.url.rsplit(":", 1)[1]], cwd=REPO, env=env, stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True)
         wait_until(lambda: get(self.url + "/state")[0] == 200, "answer to GET /state",
                    self.proc)

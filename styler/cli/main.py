@@ -526,7 +526,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
                          field="serve")
     return serve(sim=args.sim, port=args.port, config=args.config, baud=args.baud,
                  rate=args.rate, http_host=args.http_host, http_port=args.http_port,
-                 log=args.log, idle=not args.no_idle, allow_remote=args.allow_remote)
+                 log=args.log, idle=not args.no_idle,
+                 prepare_ahead=not args.no_prepare_ahead, allow_remote=args.allow_remote)
 
 
 def cmd_servos_scan(args: argparse.Namespace) -> int:
@@ -749,6 +750,9 @@ def _add_serve_command(command) -> None:
                    help="write the goal sent and the position read, one JSON line per tick")
     p.add_argument("--no-idle", action="store_true",
                    help="no idle motion (breathing) between gestures")
+    p.add_argument("--no-prepare-ahead", action="store_true",
+                   help="do not style and check every gesture with every emotion in the "
+                   "background at start (then the first request of each pair waits for it)")
     hw = p.add_argument_group("on the arm (--hw)")
     hw.add_argument("--port", default=None, help="serial port (default: the configuration's)")
     hw.add_argument("--baud", type=int, default=None, help="bit/s (default: the configuration's)")

@@ -19,7 +19,9 @@ by the mood fill the plan. Events ("queued", "started", "marker", "done", "cance
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import queue
 import threading
 import time
@@ -32,6 +34,7 @@ import numpy as np
 
 from styler.errors import InputError
 from styler.library import Library
+from styler.library.catalog import NEUTRAL
 from styler.library.prepare import Prepared, prepare
 from styler.motion.trajectory import Trajectory
 from styler.motion.transition import at_rest, bridge, bridge_duration, state_at
@@ -86,6 +89,9 @@ WINDOW = 200
 ESTOP_WAIT = 5.0
 """s an estop waits for the loop to confirm the safe state."""
 
+AHEAD_NICE = 19
+"""Scheduling niceness of the thread that prepares the library ahead (the lowest priority)."""
+
 
 @dataclass(eq=False)
 class Segment:
@@ -124,7 +130,8 @@ class Performer:
 
     def __init__(self, backend: Backend, *, library: Library | None = None,
                  rate: float = 100.0, idle: bool = True, lead: float = LEAD,
-                 arm: Arm | None = None, limits: CheckLimits | None = None):
+                 arm: Arm | None = None, limits: CheckLimits | None = None,
+                 prepare_ahead: bool = True):
         if not (math.isfinite(rate) and rate > 0):
             raise InputError(f"must be a positive number of Hz, got {rate:g}", field="rate")
         self.backend = backend
@@ -134,6 +141,10 @@ class Performer:
         self.limits = limits or CheckLimits(control_rate=self.rate)
         self.lead_ticks = max(1, math.ceil(lead * self.rate))
         self.idle_enabled = idle
+        self.prepare_ahead = prepare_ahead
+        self.ahead = (0, 0)  # pairs prepared ahead so far, of how many
+        self.prepared_ahead = threading.Event()  # set when every pair has been
+        self._requests = 0  # requests being planned (preparing ahead waits for them)
         self._servo_speed = self.limits.velocity_fraction * np.array(
             [s.no_load_speed for s in self.arm.servos])
         self._speed_limit = np.minimum(ENTRY_SPEED, self._servo_speed)
@@ -179,9 +190,16 @@ class Performer:
         self._pose = present
         self._running = True
         self._t0 = time.perf_counter()
-        for target, name in ((self._follow, "performer-follow"),
-                             (self._planner, "performer-plan"),
-                             (self._dispatch, "performer-events")):
+        jobs = [(self._follow, "performer-follow"), (self._planner, "performer-plan"),
+                (self._dispatch, "performer-events")]
+        if self.prepare_ahead:
+            pairs = [(g, e) for e in self.library.emotion_names()
+                     for g in self.library.gesture_names()]
+            self.ahead = (0, len(pairs))
+            jobs.append((lambda: self._prepare_ahead(pairs), "performer-ahead"))
+        else:
+            self.prepared_ahead.set()
+        for target, name in jobs:
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -243,9 +261,20 @@ class Performer:
         handle = Performance(gesture, emotion or "", 1.0 if intensity is None else intensity,
                              when, float(blend))
         handle._cancel = self.cancel
+        with self._lock:
+            self._requests += 1
+        try:
+            return self._schedule(handle)
+        finally:
+            with self._lock:
+                self._requests -= 1
+
+    def _schedule(self, handle: Performance) -> Performance:
+        """Style and check a validated request, then queue it or cut in (see `perform`)."""
         # style and check now (the caller waits): duration and markers are known at once, an
         # infeasible gesture is refused at once; a mood-styled one is styled again when it
         # starts if the mood has changed by then
+        when = handle.when
         prepared, _ = self._styled(handle, self.now)
         if not self._accept(handle, prepared):
             return handle
@@ -360,6 +389,7 @@ class Performer:
                 "backend": self.backend.name,
                 "running": self._running,
                 "fault": self._fault.message if self._fault else None,
+                "prepared_ahead": list(self.ahead),
                 "t": self.now,
             }
 
@@ -370,7 +400,7 @@ class Performer:
             reason = self._fault.message if self._fault else "the performer is not running"
             raise InputError(reason, field="performer")
 
-    @lru_cache(maxsize=128)  # noqa: B019 (one performer per process, the cache is its own)
+    @lru_cache(maxsize=512)  # noqa: B019 (one performer per process, the cache is its own)
     def _prepared(self, gesture: str, emotion: str, intensity: float) -> Prepared:
         return prepare(self.library.gesture(gesture), self.library.blend(emotion), intensity,
                        fix=True, limits=self.limits, arm=self.arm)
@@ -381,6 +411,8 @@ class Performer:
         if handle.emotion and not handle.emotion.startswith("mood:"):
             return self._prepared(handle.gesture, handle.emotion, handle.intensity), ""
         blend, name = self._mood_blend(at)
+        if not blend.terms:  # neutral: as prepared ahead
+            return self._prepared(handle.gesture, NEUTRAL, handle.intensity), name
         key = (handle.gesture, blend.name, handle.intensity)
         cached = self._mood_cache.get(key)
         if cached is None:
@@ -517,7 +549,7 @@ class Performer:
             hit = required_torque(Trajectory(times, body), self.arm, self.limits)
             with self._cache_lock:
                 self._torques[key] = hit
-                if len(self._torques) > 64:
+                if len(self._torques) > 256:
                     self._torques.pop(next(iter(self._torques)))
         return hit
 
@@ -660,6 +692,28 @@ class Performer:
             self._plan.append(Segment("stop", splice, goals, None,
                                       [(len(goals) - 1, {"event": "stopped"})]))
             self._publish()
+
+    def _prepare_ahead(self, pairs: list[tuple[str, str]]) -> None:
+        """Style, check and repair every gesture of the library with every emotion at
+        intensity 1 before anyone asks, so that the first request of a pair starts as soon as
+        a later one. At the lowest scheduling priority, and pausing while a request is
+        planned; a file that fails is left for its request to report."""
+        with contextlib.suppress(AttributeError, OSError):  # not on every system
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), AHEAD_NICE)
+        for k, (gesture, emotion) in enumerate(pairs):
+            while self._running and self._requests:
+                time.sleep(PLANNER_WAKE)
+            if not self._running:
+                return
+            try:
+                prepared = self._prepared(gesture, emotion, 1.0)
+                if prepared.playable is not None:
+                    self._torque(self._samples(prepared.playable))
+            except Exception:
+                continue
+            finally:
+                self.ahead = (k + 1, len(pairs))
+        self.prepared_ahead.set()
 
     def _planner(self) -> None:
         """Commit what comes next as the plan runs out: a queued gesture, else a breath."""

@@ -394,7 +394,7 @@ def _report_faults(q, err: TextIO) -> None:
 def run(*, sim: bool, port: str | None = None, config: str | None = None,
         baud: int | None = None, rate: float = 100.0, http_host: str = HOST,
         http_port: int = PORT, log: str | None = None, idle: bool = True,
-        allow_remote: bool = False, out: TextIO | None = None,
+        prepare_ahead: bool = True, allow_remote: bool = False, out: TextIO | None = None,
         err: TextIO | None = None) -> int:
     """`styler serve`: bind the address first (a taken port fails before the arm is touched),
     then open the backend and serve. InputError for bad input; a bus that is not as configured
@@ -406,7 +406,7 @@ def run(*, sim: bool, port: str | None = None, config: str | None = None,
     try:
         backend = SimBackend(log=log) if sim else HwBackend(port, config=config, baud=baud,
                                                             log=log)
-        performer = Performer(backend, rate=rate, idle=idle)
+        performer = Performer(backend, rate=rate, idle=idle, prepare_ahead=prepare_ahead)
         return serve(performer, sock=sock, out=out, err=err)
     except BusError as e:
         print(f"styler serve: bus: {e.message}", file=err or sys.stderr)
