@@ -141,3 +141,22 @@ def test_pairs_prepared_ahead_are_not_styled_again_when_asked(tmp_path):
         assert P._prepared.cache_info().misses == misses and wave.duration
         performer.perform("knock", "angry@0.6+tired@0.4")
         assert P._prepared.cache_info().misses == misses + 1
+
+
+def test_a_lost_control_loop_is_a_fault_and_nothing_more_is_accepted(performer):
+    """The loop runs in a process of its own: if it dies, the performer says so with a fault
+    event, fails what was playing, and refuses new requests with the reason."""
+    import os
+    import signal
+
+    from styler.errors import InputError
+
+    events = performer.subscribe()
+    wave = performer.perform("wave")
+    next_event(events, "started", wave.id)
+    os.kill(performer._control._process.pid, signal.SIGKILL)
+    fault = next_event(events, "fault")
+    assert fault["kind"] == "loop" and "exit status -9" in fault["message"]
+    assert wave.wait(WAIT) == "failed"
+    with pytest.raises(InputError, match="control loop"):
+        performer.perform("knock")

@@ -157,6 +157,13 @@ class Loop:
         except (OSError, AttributeError):
             return False
 
+    def exit_code(self, timeout: float = 1.0) -> int | None:
+        """The process's exit status once it has ended (None if it still runs)."""
+        try:
+            return self._process.wait(timeout) if self._process else None
+        except subprocess.TimeoutExpired:
+            return None
+
     def stats(self) -> GoalStats:
         """The goal stream's figures so far."""
         header = self._shared.header

@@ -797,7 +797,10 @@ class Performer:
             elif kind == "ended":
                 self.stopped.set()
         if not self._closed and self._fault is None:
-            self._on_fault(BackendFault("loop", "the control loop's process ended", "unknown"))
+            code = self._control.exit_code()
+            self._on_fault(BackendFault(
+                "loop", f"the control loop's process ended (exit status {code}); on the "
+                "arm, the servos' bus watchdog stops them", "unknown"))
         self.stopped.set()
 
     def _publish(self) -> None:
