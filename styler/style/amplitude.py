@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from scipy import sparse
 
 from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
 
@@ -63,16 +64,29 @@ def pchip_slopes(knots: np.ndarray, values: np.ndarray) -> np.ndarray:
     return slopes
 
 
-def hermite(knots: np.ndarray, values: np.ndarray, slopes: np.ndarray,
-            times: np.ndarray) -> np.ndarray:
-    """The cubic Hermite curve through (knots, values) with `slopes` there, at `times`
-    (as scipy's CubicHermiteSpline, evaluated in one vectorised pass)."""
+def hermite_basis(knots: np.ndarray, times: np.ndarray) -> sparse.csr_matrix:
+    """The cubic Hermite curve on `knots` at `times` as a linear map: (times, 2·knots), applied
+    to the knot values stacked over the knot slopes. It depends on no values (kept per
+    motion); each row holds the weights of its interval's two ends, value before slope."""
     k = np.clip(np.searchsorted(knots, times, side="right") - 1, 0, len(knots) - 2)
     h = (knots[k + 1] - knots[k])[:, None]
     u = (times - knots[k])[:, None] / h
     u2, u3 = u * u, u * u * u
-    return ((2 * u3 - 3 * u2 + 1) * values[k] + (u3 - 2 * u2 + u) * h * slopes[k]
-            + (3 * u2 - 2 * u3) * values[k + 1] + (u3 - u2) * h * slopes[k + 1])
+    weights = np.hstack([2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * h, 3 * u2 - 2 * u3,
+                         (u3 - u2) * h])
+    columns = np.stack([k, len(knots) + k, k + 1, len(knots) + k + 1], axis=1)
+    rows = np.arange(0, weights.size + 1, 4)
+    return sparse.csr_matrix((weights.ravel(), columns.ravel(), rows),
+                             shape=(len(times), 2 * len(knots)))
+
+
+def hermite(knots: np.ndarray, values: np.ndarray, slopes: np.ndarray,
+            times: np.ndarray, basis: sparse.csr_matrix | None = None) -> np.ndarray:
+    """The cubic Hermite curve through (knots, values) with `slopes` there, at `times`
+    (as scipy's CubicHermiteSpline, evaluated in one vectorised pass); `basis`, if given, is
+    `hermite_basis(knots, times)`."""
+    b = hermite_basis(knots, times) if basis is None else basis
+    return b @ np.concatenate([values, slopes])
 
 
 def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
@@ -107,13 +121,16 @@ def scale(
     positions: np.ndarray,
     bounds: np.ndarray,
     category_ratio: Mapping[str, float],
+    chord: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Positions with each category's deviation from its period chord scaled by its ratio.
+    """Positions with each category's deviation from its period chord scaled by its ratio
+    (`chord`, if given, is `chords(times, positions, bounds)`).
 
     Angles beyond ±π, far outside every joint's range, are clipped there so the result stays a
     valid trajectory; the physics check reports them as limit violations.
     """
-    chord = chords(times, positions, bounds)
+    if chord is None:
+        chord = chords(times, positions, bounds)
     gain = np.ones(positions.shape[1])
     for c, idx in CATEGORY_INDEX.items():
         gain[idx] = category_ratio.get(c, 1.0)

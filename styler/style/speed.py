@@ -169,27 +169,23 @@ def warp_period(
     return retime(times, path, np.array([0, len(times) - 1]), terms, mode)
 
 
-def retime(
-    times: np.ndarray,
-    path: np.ndarray,
-    bounds: np.ndarray,
-    terms: Sequence[SpeedTerm],
-    mode: SpeedMode = "ratio",
-    smoothing: float = 0.0,
-    duration: float | None = None,
-    gain: np.ndarray | None = None,
-) -> np.ndarray:
-    """New time (from 0) of every input frame, all basic periods at once (vectorised).
+@dataclass(frozen=True, eq=False)
+class Intervals:
+    """A motion's frame intervals as `retime` reads them: they depend on the motion, its wrist
+    path and its basic periods only (kept per motion while styling it again)."""
 
-    `duration` replaces the templates' duration factor Π (T_E/T_N)^w of every period (the
-    robust tempo passes 1 and re-times with `gain`); `gain`, one factor per frame interval,
-    stretches time on top of the templates' timing shape (tempo and hold-aware timing).
+    dt: np.ndarray  # length of each frame interval (s)
+    period: np.ndarray  # the basic period each interval belongs to
+    starts: np.ndarray  # first frame of each period
+    span: np.ndarray  # duration of each period (s)
+    still: np.ndarray  # whether the interval's period has no path to distribute time along
+    s_mid: np.ndarray  # normalised arc length at each interval's midpoint
+    own: np.ndarray  # the motion's own normalised frame density there (for "replace")
+    step: float  # the median frame interval (s)
 
-    `smoothing` (s) low-passes the log of the local stretch across the whole motion, period
-    boundaries included, then rescales to the intended total duration: each period warped on
-    its own stretches time differently on either side of a boundary, which jerks the motion
-    (unbounded acceleration where the two stretches differ). Smoothing keeps the warp monotone.
-    """
+
+def intervals(times: np.ndarray, path: np.ndarray, bounds: np.ndarray) -> Intervals:
+    """The frame intervals of a motion with wrist `path` and basic periods `bounds`."""
     dt = np.diff(times)
     seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
     starts = bounds[:-1]
@@ -203,16 +199,45 @@ def retime(
     ds = (seg / np.maximum(total, MIN_PATH)[period]) * (1 - eps) + eps * dt / span[period]
     s_mid = s_before * (1 - eps) + eps * tau_before + 0.5 * ds
     own = (dt / span[period]) / ds
-    factor = stretch(s_mid, own, terms, mode)
-    factor[total[period] <= MIN_PATH] = 1.0
+    return Intervals(dt, period, starts, span, total[period] <= MIN_PATH, s_mid, own,
+                     float(np.median(dt)))
+
+
+def retime(
+    times: np.ndarray,
+    path: np.ndarray,
+    bounds: np.ndarray,
+    terms: Sequence[SpeedTerm],
+    mode: SpeedMode = "ratio",
+    smoothing: float = 0.0,
+    duration: float | None = None,
+    gain: np.ndarray | None = None,
+    frames: Intervals | None = None,
+) -> np.ndarray:
+    """New time (from 0) of every input frame, all basic periods at once (vectorised).
+
+    `duration` replaces the templates' duration factor Π (T_E/T_N)^w of every period (the
+    robust tempo passes 1 and re-times with `gain`); `gain`, one factor per frame interval,
+    stretches time on top of the templates' timing shape (tempo and hold-aware timing);
+    `frames`, if given, is `intervals(times, path, bounds)`.
+
+    `smoothing` (s) low-passes the log of the local stretch across the whole motion, period
+    boundaries included, then rescales to the intended total duration: each period warped on
+    its own stretches time differently on either side of a boundary, which jerks the motion
+    (unbounded acceleration where the two stretches differ). Smoothing keeps the warp monotone.
+    """
+    f = intervals(times, path, bounds) if frames is None else frames
+    dt, period = f.dt, f.period
+    factor = stretch(f.s_mid, f.own, terms, mode)
+    factor[f.still] = 1.0
     stretched = dt * factor
     factor_t = duration_factor(terms) if duration is None else duration
-    scale = span * factor_t / np.add.reduceat(stretched, starts)
+    scale = f.span * factor_t / np.add.reduceat(stretched, f.starts)
     new_dt = stretched * scale[period]
     if gain is not None:
         new_dt = new_dt * gain
     if smoothing > 0 and len(dt) > 2:
-        sigma = smoothing / float(np.median(dt))
+        sigma = smoothing / f.step
         gain = np.exp(gaussian_filter1d(np.log(new_dt / dt), sigma, mode="nearest"))
         new_dt = dt * gain * (new_dt.sum() / (dt * gain).sum())
     return np.concatenate(([0.0], np.cumsum(new_dt)))
@@ -228,15 +253,17 @@ def correspondence(
     smoothing: float = 0.0,
     duration: float | None = None,
     gain: np.ndarray | None = None,
+    frames: Intervals | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The correspondence table of a whole motion.
 
     Returns (output times from 0 at `rate` Hz, the input time each output frame reads from,
     the new time of every input frame). Period boundaries map onto each other (exactly when
-    `smoothing` is 0, approximately otherwise; see `retime`, also for `duration` and `gain`).
+    `smoothing` is 0, approximately otherwise; see `retime`, also for `duration`, `gain` and
+    `frames`).
     """
     rate = rate or float(1.0 / np.median(np.diff(times)))
-    new_times = retime(times, path, bounds, terms, mode, smoothing, duration, gain)
+    new_times = retime(times, path, bounds, terms, mode, smoothing, duration, gain, frames)
     n_out = max(2, round(new_times[-1] * rate) + 1)
     out_times = np.linspace(0.0, new_times[-1], n_out)
     source = np.interp(out_times, new_times, times)

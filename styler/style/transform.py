@@ -37,6 +37,7 @@ from styler.style import amplitude, anchors, speed
 from styler.style.alignment import align, map_time
 from styler.style.components import REGISTRY, pipeline, tempo
 from styler.style.components.base import GATES, Component, Pair, Stage, Styling, Term
+from styler.style.interpolation import FrameSpline
 from styler.style.periods import (
     Segmentation,
     characteristic_time,
@@ -443,35 +444,41 @@ def style(
     if "amplitude" in parts:
         ratio = amplitude.blend_ratios([(_gated(t.amplitude_ratio, g), w)
                                         for (t, w), g in zip(blend.terms, gates, strict=True)])
-        positions = amplitude.scale(motion.times, positions, bounds, ratio)
+        chord = at.input_fact("chord", lambda: amplitude.chords(motion.times, motion.positions,
+                                                                bounds))
+        positions = amplitude.scale(motion.times, positions, bounds, ratio, chord)
         if steps:
             positions = _tuned(motion.times, positions, blend)
     positions = _run(Stage.SPATIAL, positions, steps, blend, gates, at)
-    shaped = motion.replace(positions=np.clip(positions, -np.pi, np.pi))  # angles stay angles
+    shaped = np.clip(positions, -np.pi, np.pi)  # angles stay angles
     timed = any(c.stage is Stage.TIMING for c in steps)
     if "speed" not in parts and not timed:
-        out = shaped.replace(boundaries=_inner(motion.times, bounds), metadata=meta)
-        out = _finish(out, motion.times, steps, blend, gates, at)
+        finished = _finish(motion.times, shaped, motion.times, steps, blend, gates, at)
+        out = motion.replace(positions=finished, boundaries=_inner(motion.times, bounds),
+                             metadata=meta)
         return out.resample(rate) if rate else out
     terms = ([speed.SpeedTerm(t.speed_neutral, t.speed_emotional, w * g["arm"])
               for (t, w), g in zip(blend.terms, gates, strict=True)] if "speed" in parts else [])
     duration, gain = (1.0, _run(Stage.TIMING, np.ones(len(motion) - 1), steps, blend, gates,
                                 at)) if timed else (None, None)
+    frames = at.input_fact("intervals", lambda: speed.intervals(motion.times, path, bounds))
     out_times, source, new_times = speed.correspondence(
-        motion.times, path, bounds, terms, speed_mode, rate or motion.rate,
-        smoothing=WARP_SMOOTHING * at.tau_c, duration=duration, gain=gain,
+        motion.times, path, bounds, terms, speed_mode,
+        rate or at.input_fact("rate", lambda: motion.rate),
+        smoothing=WARP_SMOOTHING * at.tau_c, duration=duration, gain=gain, frames=frames,
     )
     t0 = float(motion.times[0])
     if meta.get("markers"):  # a marker keeps its moment of the gesture, in styled time
         meta["markers"] = [[name, float(np.interp(t, source, t0 + out_times))]
                            for name, t in meta["markers"]]
-    out = Trajectory(
-        times=t0 + out_times,
-        positions=shaped.at(source),
+    spline = at.input_fact("frame_spline", lambda: FrameSpline(motion.times))
+    times = t0 + out_times
+    return Trajectory(
+        times=times,
+        positions=_finish(times, spline(shaped, source), source, steps, blend, gates, at),
         boundaries=_inner(t0 + new_times, bounds),
         metadata=meta,
     )
-    return _finish(out, source, steps, blend, gates, at)
 
 
 _ANALYSES: dict[tuple, tuple] = {}
@@ -541,19 +548,21 @@ def _tuned(times: np.ndarray, positions: np.ndarray, blend: Blend) -> np.ndarray
     return scale(times, positions, per_joint(dict(zip(CATEGORIES, gain, strict=True))))
 
 
-def _finish(out: Trajectory, source: np.ndarray, steps: list[Component], blend: Blend,
-            gates: list[dict[str, float]], at: Styling) -> Trajectory:
-    """The finishing components, the gesture's anchors, then the limits, on the re-timed motion
-    (`source`: the input time each output frame reads from)."""
-    at = replace(at, times=out.times)
-    positions = _run(Stage.FINISH, out.positions, steps, blend, gates, at)
-    if positions is not out.positions:  # angles stay angles (as after the spatial stage)
-        positions = np.clip(positions, -np.pi, np.pi)
+def _finish(times: np.ndarray, positions: np.ndarray, source: np.ndarray,
+            steps: list[Component], blend: Blend, gates: list[dict[str, float]],
+            at: Styling) -> np.ndarray:
+    """The poses after the finishing components, the gesture's anchors, then the limits, on the
+    re-timed motion at `times` (`source`: the input time each output frame reads from)."""
+    at = replace(at, times=times)
+    finished = _run(Stage.FINISH, positions, steps, blend, gates, at)
+    if finished is not positions:  # angles stay angles (as after the spatial stage)
+        finished = np.clip(finished, -np.pi, np.pi)
     anchored = anchors.spans(at.motion.metadata) if steps else []
     if anchored:
-        positions = anchors.pin(positions, at.motion.at(source), source, anchored)
-    positions = _run(Stage.LIMITS, positions, steps, blend, gates, at)
-    return out if positions is out.positions else out.replace(positions=positions)
+        neutral = at.input_fact("neutral_spline", at.motion.spline)  # as at.motion.at(source)
+        start, end = at.motion.times[0], at.motion.times[-1]
+        finished = anchors.pin(finished, neutral(np.clip(source, start, end)), source, anchored)
+    return _run(Stage.LIMITS, finished, steps, blend, gates, at)
 
 
 def _inner(times: np.ndarray, bounds: np.ndarray) -> tuple[float, ...] | None:

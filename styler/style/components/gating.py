@@ -101,8 +101,15 @@ class Gating(Component[Descriptor]):
         """Each term's gates times its gates against the input."""
         here = at.input_fact("descriptor", lambda: describe(at.motion.times,
                                                             at.motion.positions))
-        found = [gates(t.params, here) for t in terms]
+        found = [self.against(t.params, here, at) for t in terms]
         return value * np.array([[g[k] for k in GATES] for g in found])
+
+    @staticmethod
+    def against(source: Descriptor, here: Descriptor, at: Styling) -> dict[str, float]:
+        """`gates(source, here)`, kept with the input's analysis: keyed by the source's
+        identity, which the kept entry holds on to (so the id is never reused meanwhile)."""
+        kept = at.input_fact(f"gates {id(source)}", lambda: (source, gates(source, here)))
+        return kept[1]
 
     def pool(self, params: Sequence[Descriptor], shrinkage: Shrinkage) -> Descriptor:
         """Every source's descriptor, kept (nothing to shrink: the gate takes the nearest)."""

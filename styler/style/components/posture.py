@@ -21,9 +21,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import sparse
 
 from styler.robot.arm import JOINTS
-from styler.style.amplitude import hermite, pchip_slopes
+from styler.style.amplitude import hermite, hermite_basis, pchip_slopes
 from styler.style.components.base import (
     Component,
     Pair,
@@ -66,20 +67,22 @@ def ramp(times: np.ndarray) -> np.ndarray:
 
 
 def ramped(times: np.ndarray, positions: np.ndarray, shift: np.ndarray,
-           bounds: np.ndarray | None = None) -> np.ndarray:
+           bounds: np.ndarray | None = None, basis: sparse.csr_matrix | None = None) -> np.ndarray:
     """Positions with `shift` (9,) added on the period chords (see the module): the chord
     through the positions with 0 added at the first and last boundary and `shift` at every
     interior one, minus the positions' own chord. Every period keeps its chord deviation
-    exactly; a single period (or no `bounds`) gets the minimum-jerk `ramp` instead."""
+    exactly; a single period (or no `bounds`) gets the minimum-jerk `ramp` instead. `basis`,
+    if given, is `hermite_basis(times[bounds], times)`."""
     if bounds is None or len(bounds) < 3:
         return positions + ramp(times)[:, None] * shift[None, :]
     knots, values = times[bounds], positions[bounds]
     added = np.zeros_like(values)
     added[1:-1] = shift
     # the chord is a Hermite curve, linear in its knot values and slopes: one curve for the
-    # difference of the two chords
-    slopes = pchip_slopes(knots, values + added) - pchip_slopes(knots, values)
-    return positions + hermite(knots, added, slopes, times)
+    # difference of the two chords (both chords' slopes in one pass, column by column)
+    shifted, own = np.hsplit(pchip_slopes(knots, np.hstack([values + added, values])), 2)
+    slopes = shifted - own
+    return positions + hermite(knots, added, slopes, times, basis)
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,7 +111,11 @@ class Posture(Component[PostureParams]):
         """Σ w·offset (w gated per joint), ramped over the first and last basic period."""
         shift = weighted_sum((t.params.offset for t in terms), (t.joints for t in terms))
         shift = shift + sum(t.weight * t.params.tuned for t in terms if t.params.tuned is not None)
-        return ramped(at.times, value, shift, at.bounds)
+        basis = None
+        if len(at.bounds) >= 3 and at.times is at.motion.times:  # the input's chord weights
+            basis = at.input_fact("chord_basis",
+                                  lambda: hermite_basis(at.times[at.bounds], at.times))
+        return ramped(at.times, value, shift, at.bounds, basis)
 
     def pool(self, params: Sequence[PostureParams], shrinkage: Shrinkage) -> PostureParams:
         """Each joint's offset pooled: the sternum's by family "posture", the other joints' by

@@ -26,7 +26,8 @@ def limit(positions: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.nda
     """Positions (frames, 9) softly saturated into (lower + MARGIN, upper − MARGIN), joint by
     joint, only for the joints that leave that interval somewhere."""
     lo, hi = lower + MARGIN, upper - MARGIN
-    outside = np.flatnonzero((positions.min(axis=0) < lo) | (positions.max(axis=0) > hi))
+    by_joint = np.ascontiguousarray(positions.T)  # numpy reduces along rows much faster
+    outside = np.flatnonzero((by_joint.min(axis=1) < lo) | (by_joint.max(axis=1) > hi))
     if not len(outside):
         return positions
     q = positions[:, outside]

@@ -13,9 +13,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
+from scipy import fft
 from scipy.ndimage import gaussian_filter1d
 
 from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
@@ -33,6 +35,18 @@ SEARCH_FRAMES = 250
 longer motion: the mean speed is estimated, not changed, and styling stays fast)."""
 
 
+COARSE_GAINS = np.geomspace(1 / GAIN_CAP, GAIN_CAP, COARSE)
+COARSE_GAINS.setflags(write=False)
+
+
+@lru_cache(maxsize=COARSE)
+def fine_gains(k: int) -> np.ndarray:
+    """The gains refining coarse gain k: COARSE of them between its two neighbours."""
+    fine = np.geomspace(COARSE_GAINS[max(k - 1, 0)], COARSE_GAINS[min(k + 1, COARSE - 1)], COARSE)
+    fine.setflags(write=False)
+    return fine
+
+
 def mean_speed(times: np.ndarray, positions: np.ndarray) -> float:
     """Mean absolute joint speed over time and joints, rad/s."""
     return float(np.mean(np.abs(np.gradient(positions, times, axis=0))))
@@ -47,19 +61,23 @@ def lowpass(positions: np.ndarray, sigma: float) -> np.ndarray:
     x = np.arange(-radius, radius + 1)
     kernel = np.exp(-0.5 * (x / sigma) ** 2)
     kernel /= kernel.sum()
-    padded = np.pad(positions, ((radius, radius), (0, 0)), mode="edge")
+    padded = np.concatenate([np.repeat(positions[:1], radius, axis=0), positions,
+                             np.repeat(positions[-1:], radius, axis=0)])  # edges held
     n = len(padded) + len(kernel) - 1
     size = 1 << (n - 1).bit_length()
-    full = np.fft.irfft(np.fft.rfft(padded, size, axis=0)
-                        * np.fft.rfft(kernel, size)[:, None], size, axis=0)
+    full = fft.irfft(fft.rfft(padded, size, axis=0) * fft.rfft(kernel, size)[:, None], size,
+                     axis=0)
     return full[2 * radius : 2 * radius + len(positions)]
 
 
-def velocity_at(positions: np.ndarray, times: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Central-difference velocity at frames `idx` (interior frames), as np.gradient there."""
+def velocities_at(arrays: Sequence[np.ndarray], times: np.ndarray,
+                  idx: np.ndarray) -> list[np.ndarray]:
+    """Central-difference velocity of each of `arrays` (frames, joints) at frames `idx`
+    (interior frames), as np.gradient there."""
     h0, h1 = (times[idx] - times[idx - 1])[:, None], (times[idx + 1] - times[idx])[:, None]
-    a, b, c = positions[idx - 1], positions[idx], positions[idx + 1]
-    return (h0**2 * c - h1**2 * a + (h1**2 - h0**2) * b) / (h0 * h1 * (h0 + h1))
+    h0s, h1s = h0**2, h1**2
+    mid, denominator = h1s - h0s, h0 * h1 * (h0 + h1)
+    return [(h0s * x[idx + 1] - h1s * x[idx - 1] + mid * x[idx]) / denominator for x in arrays]
 
 
 def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
@@ -76,21 +94,21 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     low, detail = low + ends, detail - ends
     stride = max(1, len(times) // SEARCH_FRAMES)  # the gain search on every stride-th frame
     idx = np.arange(1, len(times) - 1, stride)
-    v_low, v_detail = (velocity_at(x, times, idx).ravel() for x in (low, detail))
+    v_low, v_detail = (v.ravel() for v in velocities_at((low, detail), times, idx))
     estimate = float(np.abs(v_low + v_detail).mean())  # the sampled mean speed at gain 1
     exact = mean_speed(times, positions)
     if exact > 0:
         target = target * estimate / exact  # in the sampled estimate's own units
 
     def best(gains: np.ndarray) -> int:
-        speeds = np.abs(v_low[None] + gains[:, None] * v_detail[None]).mean(axis=1)
+        speeds = gains[:, None] * v_detail[None]
+        speeds += v_low[None]
+        speeds = np.abs(speeds, out=speeds).mean(axis=1)
         miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
         return int(np.argmin(miss))
 
-    coarse = np.geomspace(1 / GAIN_CAP, GAIN_CAP, COARSE)
-    k = best(coarse)
-    fine = np.geomspace(coarse[max(k - 1, 0)], coarse[min(k + 1, COARSE - 1)], COARSE)
-    gain = float(fine[best(fine)])
+    gains = fine_gains(best(COARSE_GAINS))
+    gain = float(gains[best(gains)])
     return low + gain * detail, gain
 
 
