@@ -218,6 +218,8 @@ def main() -> None:
           f"p99 {pct(warm, 99) * ms:.1f} ms, max {max(warm, default=0) * ms:.1f} ms; "
           f"{len(cold)} first of their pair (styled, checked and repaired first): "
           f"max {max(cold, default=0) * ms:.1f} ms")
+    slowest = np.argsort(to_event)[::-1][:3]
+    print("  slowest: " + ", ".join(f"request {k} {to_event[k] * ms:.0f} ms" for k in slowest))
     print(f"latency POST /perform (when=now) -> first new goal on the wire, {len(to_wire)}: "
           f"p50 {pct(to_wire, 50) * ms:.1f} ms, p99 {pct(to_wire, 99) * ms:.1f} ms "
           f"(ratio {pct(to_wire, 99) * ms / 100:.2f})")

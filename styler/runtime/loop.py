@@ -38,6 +38,10 @@ from styler.runtime.backends import Backend, BackendFault
 RING = 1024
 """Goal slots in the ring (10 s at 100 Hz): how far ahead the performer may write."""
 
+REALTIME_PRIORITY = 20
+"""SCHED_FIFO priority the loop asks for (1-99; ros2_control's default is 50, for a whole
+controller manager): above every normal process, below the kernel's own threads."""
+
 START_TIMEOUT = 120.0
 """s the loop's process may take to start and open its backend (a loaded machine, a slow bus)."""
 
@@ -94,6 +98,7 @@ class Loop:
         self._conn: Connection | None = None
         self._process: subprocess.Popen | None = None
         self._send_lock = threading.Lock()
+        self.priority = ""  # the loop's scheduling, in words (set by start)
 
     def start(self) -> np.ndarray:
         """Start the process and open the backend there; returns the arm's present pose.
@@ -121,6 +126,7 @@ class Loop:
         if reply[0] == "error":
             self._process.wait(5.0)
             raise _rebuilt(reply[1:])
+        self.priority = reply[2]
         return reply[1]
 
     @property
@@ -192,7 +198,7 @@ def _run(conn: Connection, shared: _Shared) -> None:
     except BaseException as e:  # reported to the performer, which raises it
         conn.send(("error", *_flat(e)))
         return
-    conn.send(("opened", present))
+    conn.send(("opened", present, _realtime()))
     header, stamps, slots, max_step = shared.header, shared.stamps, shared.slots, \
         shared.max_step
     last = np.clip(present, lower, upper)
@@ -248,6 +254,18 @@ def _run(conn: Connection, shared: _Shared) -> None:
         os._exit(0)  # the performer died
     finally:
         backend.close()
+
+
+def _realtime() -> str:
+    """Ask for real-time scheduling (the loop then waits for no normal process); says what it
+    got. Without the permission (root, CAP_SYS_NICE or an rtprio limit) it runs as any
+    process does, and ticks may come late when the machine is busy."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
+    except (AttributeError, OSError) as e:  # not Linux, or not permitted
+        why = "not permitted" if isinstance(e, PermissionError) else "not available here"
+        return f"normal priority (real-time scheduling {why}: see the README)"
+    return f"real-time priority (SCHED_FIFO {REALTIME_PRIORITY})"
 
 
 def _flat(e: BaseException) -> tuple:

@@ -225,6 +225,11 @@ class Performer:
             self._control.join(5.0)
 
     @property
+    def loop_priority(self) -> str:
+        """How the control loop is scheduled, in words (real-time or normal priority)."""
+        return self._control.priority if self._control else "not started"
+
+    @property
     def stats(self) -> GoalStats:
         """Figures of the goals the loop has sent (largest step, goals outside the ranges)."""
         return self._control.stats() if self._control else GoalStats(np.zeros(len(JOINTS)))
@@ -556,7 +561,8 @@ class Performer:
     def _commit_next(self, cut_in: bool = False) -> None:
         """Commit the next pending performance: at once (cut-in) or when the plan ends. A plan
         that missed its splice tick (planning outlasted the lead) or found the plan changed is
-        made again at once, further ahead, keeping its policy."""
+        made again at once, further ahead (by what the missed try took, with the margin),
+        keeping its policy."""
         lead = max(self.lead_ticks, math.ceil(PLANNING_MARGIN * self._planning * self.rate))
         while self._running:
             began = time.perf_counter()
@@ -564,7 +570,7 @@ class Performer:
             self._planning = 0.8 * self._planning + 0.2 * (time.perf_counter() - began)
             if not late:
                 return
-            lead = 2 * lead + late
+            lead = max(lead + 1, math.ceil(PLANNING_MARGIN * late) + 1)
 
     def _try_commit(self, cut_in: bool, lead: int) -> int | None:
         """One try of `_commit_next` splicing `lead` ticks ahead; the ticks planning took if

@@ -332,8 +332,9 @@ def serve(performer: Performer, host: str = HOST, port: int = PORT, *,
         watcher = threading.Thread(target=_report_faults, args=(faults, err), daemon=True)
         watcher.start()
         where = f"http://{host}:{port}" if ":" not in host else f"http://[{host}]:{port}"
-        print(f"styler serve: {_backend_text(performer)} at {performer.rate:g} Hz; listening "
-              f"on {where} (Ctrl-C to stop)", file=out, flush=True)
+        print(f"styler serve: {_backend_text(performer)} at {performer.rate:g} Hz, control "
+              f"loop at {performer.loop_priority}; listening on {where} (Ctrl-C to stop)",
+              file=out, flush=True)
         try:
             server.run(sockets=[sock])
         finally:
