@@ -479,6 +479,16 @@ def test_another_host_needs_an_explicit_flag_and_a_taken_port_is_one_line():
     assert code == 2 and "--sim" in err and "--hw" in err
 
 
+def test_a_log_that_cannot_be_written_is_one_line_from_the_loops_process(tmp_path):
+    """The backend opens in the control loop's own process; its errors still reach the user
+    as one line and exit 2, as from any command."""
+    missing = tmp_path / "no" / "such" / "goals.jsonl"
+    code, _, err = run_serve("--sim", "--no-prepare-ahead", "--http-port", str(free_port()),
+                             "--log", str(missing))
+    assert code == 2 and err.count("\n") == 1 and str(missing) in err
+    assert "Traceback" not in err
+
+
 # ---- one server, many requests (last: the shared server stops when the module ends) ----------
 
 

@@ -6,9 +6,9 @@ process, not a thread, so that no planning and no HTTP request in the performer'
 hold the interpreter lock the loop needs at each tick (on two cores that cost 30 ms periods).
 
 The loop reports each tick (its number, the wall time the goal was written, the pose read) and
-any fault on a pipe. It ignores SIGINT (a Ctrl-C reaches the whole process group: the performer
-stops the arm smoothly first, then closes the loop) and, if the performer's process dies, ends
-without touching the bus: the servos' watchdog then stops them.
+any fault on a socket. It runs in a session of its own (a terminal's Ctrl-C reaches the
+performer, which stops the arm smoothly first, then closes the loop) and, if the performer's
+process dies, ends without touching the bus: the servos' watchdog then stops them.
 """
 
 from __future__ import annotations
@@ -116,15 +116,14 @@ class Loop:
         self._conn = Connection(ours.detach())
         self._conn.send_bytes(pickle.dumps(self._setup))
         if not self._conn.poll(START_TIMEOUT):
-            self._process.kill()
+            self.join(0.0)
             raise BackendFault("loop", "the control loop did not start", "unknown")
         reply = self.recv()
-        if reply is None:
-            code = self._process.wait(5.0)
-            raise BackendFault("loop", f"the control loop ended as it started (exit code "
-                               f"{code})", "unknown")
-        if reply[0] == "error":
-            self._process.wait(5.0)
+        if reply is None or reply[0] == "error":
+            self.join(5.0)
+            if reply is None:
+                raise BackendFault("loop", "the control loop ended as it started (exit "
+                                   f"status {self._process.returncode})", "unknown")
             raise _rebuilt(reply[1:])
         self.priority = reply[2]
         return reply[1]
@@ -135,10 +134,12 @@ class Loop:
         return int(self._shared.header[0])
 
     def write(self, first: int, goals: np.ndarray) -> None:
-        """Goals for ticks `first`, `first` + 1, ... (at most RING of them)."""
+        """Goals for ticks `first`, `first` + 1, ... (at most RING of them). A slot is
+        stamped after its goal is written, so a slot of an older tick is never taken for its
+        new one; a slot rewritten for the same tick (a cut) is taken old or new, which agree
+        where the loop can be (a cut's bridge starts from the old plan's state)."""
         ticks = first + np.arange(len(goals))
         index = ticks % RING
-        self.stamps[index] = -1  # a slot half written is never taken for its tick
         self.slots[index] = goals
         self.stamps[index] = ticks
 
@@ -225,6 +226,10 @@ def _run(conn: Connection, shared: _Shared) -> None:
             except BackendFault as fault:
                 conn.send(("fault", fault.kind, fault.message, fault.safe_state))
                 break
+            except Exception as e:  # e.g. the log's disk is full: a fault, in a safe state
+                conn.send(("fault", "loop", f"the control loop failed ({e}); "
+                           f"{_safe_stop(backend)}", "unknown"))
+                break
             report = ["tick", tick, wall, feedback.pose]
             now_health = getattr(backend, "health", None)
             if now_health is not health:
@@ -250,10 +255,18 @@ def _run(conn: Connection, shared: _Shared) -> None:
                 conn.send(("estopped", backend.safe_stop()))
             elif command[0] == "close":
                 return
-    except (EOFError, OSError):
-        os._exit(0)  # the performer died
+    except (EOFError, OSError):  # the socket: the performer died
+        os._exit(0)
     finally:
         backend.close()
+
+
+def _safe_stop(backend: Backend) -> str:
+    """The backend's safe state after an unexpected error, in words."""
+    try:
+        return backend.safe_stop()
+    except Exception as e:
+        return f"safe state unknown ({e})"
 
 
 def _realtime() -> str:
@@ -274,6 +287,8 @@ def _flat(e: BaseException) -> tuple:
         return ("bus", e.kind, e.message, tuple(e.ids))
     if isinstance(e, InputError):
         return ("input", e.problem, e.source, e.field)
+    if isinstance(e, OSError):  # e.g. a log file that cannot be written
+        return ("os", e.errno, e.strerror, e.filename)
     return ("other", f"{type(e).__name__}: {e}")
 
 
@@ -283,6 +298,8 @@ def _rebuilt(flat: tuple) -> Exception:
         return BusError(args[0], args[1], args[2])
     if kind == "input":
         return InputError(args[0], source=args[1], field=args[2])
+    if kind == "os":
+        return OSError(*args)
     return BackendFault("loop", f"the backend did not open: {args[0]}", "unknown")
 
 

@@ -154,6 +154,7 @@ class Performer:
         self._performances: dict[str, Performance] = {}
         self._control: Loop | None = None
         self._written = 0  # the plan is in the loop's ring up to this tick
+        self._stale = 0  # the ring holds cut goals up to this tick (see `_cut`)
         self._estopped: queue.SimpleQueue = queue.SimpleQueue()
         self.health: Feedback | None = None  # the backend's last servo health reading
         self._hold: np.ndarray | None = None  # goal held when the plan runs out
@@ -474,8 +475,10 @@ class Performer:
         return at_rest(last)
 
     def _cut(self, tick: int) -> None:
-        """Drop every committed sample from `tick` on (and from the loop's ring)."""
-        self._control.clear(tick, self._written)
+        """Drop every committed sample from `tick` on. The loop's ring keeps them until the
+        next `_publish` overwrites them with what replaces them (a slot is never left empty
+        under the loop), then clears what is left."""
+        self._stale = max(self._stale, self._written)
         self._written = min(self._written, tick)
         kept: deque[Segment] = deque()
         for seg in self._plan:
@@ -616,6 +619,8 @@ class Performer:
             if report.feasible or not any(v.time <= entry.duration for v in report.violations):
                 break
             blend_time = ENTRY_GROWTH * max(blend_time, entry.duration)
+        entry_goals = self._samples(entry)[:-1]
+        goals = np.vstack([entry_goals, body])
         with self._lock:
             if handle not in self._pending:
                 return
@@ -637,7 +642,6 @@ class Performer:
                         and not other.ended:
                     self._end(other, "cancelled", f"cut in by {handle.id}")
             self._cut(splice)
-            entry_goals = self._samples(entry)[:-1]
             handle.entry = len(entry_goals) / self.rate
             if mood_name:
                 handle.emotion = f"mood:{mood_name}"
@@ -651,8 +655,7 @@ class Performer:
                         {"event": "marker", "name": m["name"], "at": m["t"]})
                        for m in handle.markers]
             events.append((offset + len(body) - 1, {"event": "done"}))
-            self._plan.append(Segment("gesture", splice, np.vstack([entry_goals, body]),
-                                      handle, events))
+            self._plan.append(Segment("gesture", splice, goals, handle, events))
             self._publish()
             self._heat = np.array([j.heat_end for j in report.joints])
             self._idle_paused = False
@@ -764,12 +767,12 @@ class Performer:
         report = self._checked(entry, body)
         if not report.feasible:
             return
+        goals = np.vstack([self._samples(entry)[:-1], body])
         with self._lock:
             if self._pending or splice < self._tick + 1:
                 return
             if max((s.end for s in self._plan), default=0) > splice:
                 return
-            goals = np.vstack([self._samples(entry)[:-1], body])
             self._plan.append(Segment("idle", splice, goals))
             self._publish()
             self._heat = np.array([j.heat_end for j in report.joints])
@@ -782,32 +785,42 @@ class Performer:
         an estop's answer or the loop's end."""
         last: tuple[int, np.ndarray] | None = None
         while (report := self._control.recv()) is not None:
-            kind = report[0]
-            if kind == "tick":
-                tick, pose = report[1], report[3]
-                if len(report) > 4:
-                    self.health = report[4]
-                with self._lock:
-                    self._velocity = (pose - last[1]) * self.rate / max(tick - last[0], 1) \
-                        if last is not None and np.all(np.isfinite(last[1])) \
-                        else np.zeros_like(pose)
-                    self._pose, last = pose, (tick, pose)
-                    for handle, event in self._due(tick):
-                        self._on_event(handle, event)
-                    if self._written < tick + WINDOW // 2:
-                        self._publish()
-            elif kind == "fault":
-                self._on_fault(BackendFault(*report[1:]))
-            elif kind == "estopped":
-                self._estopped.put(report[1])
-            elif kind == "ended":
-                self.stopped.set()
+            try:
+                last = self._on_report(report, last)
+            except Exception as e:  # a bug must not stop the ring's top-ups silently
+                self._emit("fault", None, kind="planner", message=f"follow: {e!r}")
         if not self._closed and self._fault is None:
             code = self._control.exit_code()
             self._on_fault(BackendFault(
                 "loop", f"the control loop's process ended (exit status {code}); on the "
                 "arm, the servos' bus watchdog stops them", "unknown"))
         self.stopped.set()
+
+    def _on_report(self, report: tuple, last: tuple[int, np.ndarray] | None
+                   ) -> tuple[int, np.ndarray] | None:
+        """One report of the loop (see `_follow`); returns the last tick and pose read."""
+        kind = report[0]
+        if kind == "tick":
+            tick, pose = report[1], report[3]
+            if len(report) > 4:
+                self.health = report[4]
+            with self._lock:
+                self._velocity = (pose - last[1]) * self.rate / max(tick - last[0], 1) \
+                    if last is not None and np.all(np.isfinite(last[1])) \
+                    else np.zeros_like(pose)
+                for handle, event in self._due(tick):
+                    self._on_event(handle, event)
+                if self._written < tick + WINDOW // 2:
+                    self._publish()
+                self._pose = pose
+            return tick, pose
+        if kind == "fault":
+            self._on_fault(BackendFault(*report[1:]))
+        elif kind == "estopped":
+            self._estopped.put(report[1])
+        elif kind == "ended":
+            self.stopped.set()
+        return last
 
     def _publish(self) -> None:
         """Write the plan into the loop's ring, up to WINDOW ticks ahead of it (lock held)."""
@@ -819,6 +832,9 @@ class Performer:
             if a < b:
                 self._control.write(a, seg.goals[a - seg.start: b - seg.start])
         self._written = max(self._written, end)
+        if self._stale > self._written:
+            self._control.clear(self._written, self._stale)
+        self._stale = 0
 
     def _due(self, tick: int) -> list:
         """The events due now that `tick` was sent (lock held): drops finished segments."""
