@@ -14,6 +14,7 @@ import pytest
 
 from styler.robot.arm import load_arm
 from styler.runtime import Performer, SimBackend
+from styler.runtime.performance import FINAL
 from styler.runtime.performer import STOP_TIME
 
 WAIT = 60.0  # s: a hang guard only
@@ -24,6 +25,8 @@ def next_event(events: queue.SimpleQueue, kind: str, pid: str | None = None) -> 
         event = events.get(timeout=WAIT)
         if event["event"] == kind and (pid is None or event["id"] == pid):
             return event
+        if kind in FINAL and pid is not None and event["id"] == pid and event["event"] in FINAL:
+            raise AssertionError(f"{pid} ended {event['event']}, not {kind}: {event}")
 
 
 def goals(log) -> tuple[np.ndarray, np.ndarray]:

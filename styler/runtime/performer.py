@@ -74,6 +74,10 @@ ENTRY_TRIES, ENTRY_GROWTH = 4, 1.8
 """An entry whose check fails within the bridge is tried again this many times in all, each
 bridge this many times longer (a bridge's speed limit does not bound its torques)."""
 
+LEAVE_WITHIN = 1.0
+"""s ahead within which a cut-in looks for a tick it can leave the present motion from (at
+the speed limit and still accelerating, no bridge can keep to it: a few ticks later, one can)."""
+
 RESTYLE_BLEND = 1.0
 """s, the shortest blend from a gesture into its own re-styled rest (their poses differ)."""
 
@@ -145,6 +149,7 @@ class Performer:
         self.ahead = (0, 0)  # pairs prepared ahead so far, of how many
         self.prepared_ahead = threading.Event()  # set when every pair has been
         self._requests = 0  # requests being planned (preparing ahead waits for them)
+        self.replans = 0  # commits made again further ahead (planning outlasted the lead)
         self._servo_speed = self.limits.velocity_fraction * np.array(
             [s.no_load_speed for s in self.arm.servos])
         self._speed_limit = np.minimum(ENTRY_SPEED, self._servo_speed)
@@ -396,6 +401,7 @@ class Performer:
                 "running": self._running,
                 "fault": self._fault.message if self._fault else None,
                 "prepared_ahead": list(self.ahead),
+                "replans": self.replans,
                 "t": self.now,
             }
 
@@ -573,6 +579,7 @@ class Performer:
             self._planning = 0.8 * self._planning + 0.2 * (time.perf_counter() - began)
             if not late:
                 return
+            self.replans += 1
             lead = max(lead + 1, math.ceil(PLANNING_MARGIN * late) + 1)
 
     def _try_commit(self, cut_in: bool, lead: int) -> int | None:
@@ -609,6 +616,8 @@ class Performer:
             try:
                 entry = self._entry(state, body, blend_time)
             except ValueError as e:
+                if cut_in and lead < LEAVE_WITHIN * self.rate:
+                    return lead  # moving too fast to leave it here: a little later
                 with self._lock:
                     if handle in self._pending:
                         self._pending.remove(handle)
