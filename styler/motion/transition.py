@@ -16,6 +16,12 @@ from styler.motion.trajectory import Trajectory
 GROWTH = 1.15
 """Factor by which `bridge_duration` lengthens a bridge until it is slow enough."""
 
+BRAKE_SHORTER = 0.7
+"""Factor by which `braked_bridge` shortens a stop that would pass the edge of a range."""
+
+EDGE = 0.01
+"""rad from the edge of its range within which `braked_bridge` stops no joint."""
+
 LONGEST = 30.0
 """Longest bridge, s: beyond it a speed limit is not met by waiting."""
 
@@ -66,6 +72,39 @@ def bridge(start: np.ndarray, end: np.ndarray, duration: float, rate: float,
     t = np.linspace(0.0, duration, n)
     q = evaluate(quintic_coefficients(start, end, duration), t)
     return Trajectory(t, q, metadata={"name": name})
+
+
+def stopping_point(state: np.ndarray, duration: float, lower: np.ndarray,
+                   upper: np.ndarray) -> np.ndarray:
+    """The rest state (3, 9) where a smooth stop over `duration` from `state` ends: half the
+    present speed's travel on (a quintic from speed v to rest over T covers v·T/2 with a
+    smooth-step deceleration), within the ranges."""
+    return at_rest(np.clip(state[0] + 0.5 * duration * state[1], lower, upper))
+
+
+def braked_bridge(start: np.ndarray, end: np.ndarray, speed_limit: np.ndarray, minimum: float,
+                  brake: float, lower: np.ndarray, upper: np.ndarray, rate: float) -> Trajectory:
+    """A bridge that first stops smoothly and then goes from rest to `end`, at least `minimum`
+    s long and within `speed_limit`: for a start too fast to join `end` by one quintic, which
+    carries the present speed along the whole bridge (the longer, the further out of the
+    ranges). The stop takes `brake` s, or less (by BRAKE_SHORTER) where a joint heading for
+    the edge of its range would come within EDGE of it; raises ValueError if none is short
+    enough."""
+    lower, upper = lower + EDGE, upper - EDGE
+    duration = brake
+    while True:
+        rest = stopping_point(start, duration, lower, upper)
+        stop = bridge(start, rest, duration, rate)
+        if np.all(stop.positions >= lower) and np.all(stop.positions <= upper):
+            break
+        duration *= BRAKE_SHORTER
+        if duration < 2.0 / rate:
+            raise ValueError("no smooth stop from here stays within the joint ranges")
+    go_time = bridge_duration(rest, end, speed_limit, max(minimum - stop.duration, 2.0 / rate))
+    go = bridge(rest, end, go_time, rate)
+    times = np.concatenate([stop.times, stop.times[-1] + go.times[1:]])
+    return Trajectory(times, np.vstack([stop.positions, go.positions[1:]]),
+                      metadata={"name": "transition"})
 
 
 def at_rest(pose: np.ndarray) -> np.ndarray:

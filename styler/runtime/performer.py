@@ -37,7 +37,14 @@ from styler.library import Library
 from styler.library.catalog import NEUTRAL
 from styler.library.prepare import Prepared, prepare
 from styler.motion.trajectory import Trajectory
-from styler.motion.transition import at_rest, bridge, bridge_duration, state_at
+from styler.motion.transition import (
+    at_rest,
+    braked_bridge,
+    bridge,
+    bridge_duration,
+    state_at,
+    stopping_point,
+)
 from styler.physics import heat
 from styler.physics.check import CheckLimits, Report, Violation, check, required_torque
 from styler.robot.arm import JOINTS, Arm, load_arm
@@ -69,6 +76,9 @@ the range's edge."""
 
 PLANNING_MARGIN = 1.3
 """A cut-in splices this many times the recent planning time ahead (at least LEAD)."""
+
+BRAKE_TIME = 0.3
+"""s of the smooth stop that begins an entry from a motion no single bridge can leave."""
 
 ENTRY_TRIES, ENTRY_GROWTH = 4, 1.8
 """An entry whose check fails within the bridge is tried again this many times in all, each
@@ -496,10 +506,46 @@ class Performer:
                 kept.append(seg)
         self._plan = kept
 
-    def _entry(self, state: np.ndarray, body: np.ndarray, blend: float) -> Trajectory:
+    def _find_entry(self, state: np.ndarray, body: np.ndarray, blend: float
+                    ) -> tuple[Trajectory | None, Report | None, str]:
+        """A checked entry from `state` into the body: the first feasible of ENTRY_TRIES
+        rounds, each ENTRY_GROWTH longer (a bridge's speed limit does not bound its torques).
+        A round tries one quintic matching the present acceleration, one releasing it, and one
+        that stops first (a quintic carries the present speed along the whole bridge: from a
+        fast instant the long ones leave the ranges, or cannot keep to the speed limits).
+        The last checked if none is feasible, or None and why there is none."""
+        entry = report = None
+        why = ""
+        for _ in range(ENTRY_TRIES):
+            longest = blend
+            for make in ("match", "release", "brake"):
+                try:
+                    candidate = self._entry(state, body, blend, make)
+                except ValueError as e:
+                    why = str(e)
+                    continue
+                longest = max(longest, candidate.duration)
+                q = candidate.positions
+                if np.any(q < self.arm.lower - RANGE_SLACK) or np.any(
+                        q > self.arm.upper + RANGE_SLACK):
+                    why = "every bridge from here leaves the joint ranges"
+                    continue
+                entry, report = candidate, self._checked(candidate, body)
+                if report.feasible or not any(v.time <= entry.duration
+                                              for v in report.violations):
+                    return entry, report, ""
+            blend = ENTRY_GROWTH * longest
+        return entry, report, why
+
+    def _entry(self, state: np.ndarray, body: np.ndarray, blend: float,
+               make: str = "match") -> Trajectory:
         """The bridge from `state` to the state the body's goals start in, at least `blend`
-        long and within the entry speed (two samples when already there)."""
+        long and within the entry speed (two samples when already there). `make`: one quintic
+        matching the present acceleration ("match") or from no acceleration ("release": the
+        goal's speed stays continuous), or a smooth stop first ("brake")."""
         start = state.copy()
+        if make == "release":
+            start[2] = 0.0
         inside = np.clip(start[0], self.arm.lower, self.arm.upper)
         start[0] = np.where(np.abs(start[0] - inside) <= RANGE_SLACK, inside, start[0])
         end = state_at(body, 0, self.rate)
@@ -510,6 +556,9 @@ class Performer:
         ends = np.maximum(np.abs(start[1]), np.abs(end[1]))
         calm = np.minimum(np.maximum(self._speed_limit, OVERSHOOT * ends), self._servo_speed)
         shortest = max(blend, 2.0 / self.rate)
+        if make == "brake":
+            return braked_bridge(start, end, calm, shortest, BRAKE_TIME, self.arm.lower,
+                                 self.arm.upper, self.rate)
         try:
             duration = bridge_duration(start, end, calm, shortest)
         except ValueError:  # still accelerating hard at the splice: the servos' own limit
@@ -612,22 +661,16 @@ class Performer:
             blend_time = max(blend_time, RESTYLE_BLEND)
             skip = round(handle._progress * len(body) + blend_time * self.rate)
             body = body[min(len(body) - 2, skip):]
-        for _ in range(ENTRY_TRIES):  # a bridge too brisk for the torques: a longer one
-            try:
-                entry = self._entry(state, body, blend_time)
-            except ValueError as e:
-                if cut_in and lead < LEAVE_WITHIN * self.rate:
-                    return lead  # moving too fast to leave it here: a little later
-                with self._lock:
-                    if handle in self._pending:
-                        self._pending.remove(handle)
-                        self._refuse(handle, "infeasible",
-                                     f"no entry from the present motion: {e}")
-                return
-            report = self._checked(entry, body)
-            if report.feasible or not any(v.time <= entry.duration for v in report.violations):
-                break
-            blend_time = ENTRY_GROWTH * max(blend_time, entry.duration)
+        entry, report, why = self._find_entry(state, body, blend_time)
+        if (entry is None or not report.feasible) and cut_in and handle.reason != "restyled" \
+                and lead < LEAVE_WITHIN * self.rate:
+            return lead  # no way out of the present motion here: a few ticks later
+        if entry is None:
+            with self._lock:
+                if handle in self._pending:
+                    self._pending.remove(handle)
+                    self._refuse(handle, "infeasible", f"no entry from the present motion: {why}")
+            return
         entry_goals = self._samples(entry)[:-1]
         goals = np.vstack([entry_goals, body])
         with self._lock:
@@ -699,8 +742,7 @@ class Performer:
         with self._lock:
             splice = self._tick + self.lead_ticks
             state = self._splice_state(splice)
-            q, v = state[0], state[1]
-            end = at_rest(np.clip(q + 0.5 * STOP_TIME * v, self.arm.lower, self.arm.upper))
+            end = stopping_point(state, STOP_TIME, self.arm.lower, self.arm.upper)
             duration = bridge_duration(state, end, np.inf, STOP_TIME)
             stop = bridge(state, end, duration, self.rate, "stop")
             goals = self._samples(stop)

@@ -1,0 +1,104 @@
+"""Transitions (styler.motion.transition): quintic bridges join states without a jump, and a
+braked bridge leaves a fast motion without leaving the ranges."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from styler.motion.transition import (
+    at_rest,
+    braked_bridge,
+    bridge,
+    bridge_duration,
+    evaluate,
+    quintic_coefficients,
+    state_at,
+)
+from styler.robot.arm import load_arm
+
+ARM = load_arm()
+RATE = 100.0
+
+unit = st.floats(-1.0, 1.0)
+
+
+def a_state(draw, speed: float = 3.0) -> np.ndarray:
+    """A state (3, 9) inside the ranges: some pose, speed and acceleration."""
+    u = np.array([draw(st.floats(0.05, 0.95)) for _ in range(9)])
+    q = ARM.lower + u * (ARM.upper - ARM.lower)
+    v = speed * np.array([draw(unit) for _ in range(9)])
+    a = 20.0 * np.array([draw(unit) for _ in range(9)])
+    return np.stack([q, v, a])
+
+
+@st.composite
+def states(draw, speed: float = 3.0) -> np.ndarray:
+    return a_state(draw, speed)
+
+
+@settings(max_examples=50, deadline=None)
+@given(states(), states(), st.floats(0.2, 3.0))
+def test_a_quintic_matches_both_states(start, end, duration):
+    c = quintic_coefficients(start, end, duration)
+    for order in range(3):
+        ends = evaluate(c, np.array([0.0, duration]), order)
+        np.testing.assert_allclose(ends[0], start[order], atol=1e-9 * (1 + duration**3))
+        np.testing.assert_allclose(ends[1], end[order], atol=1e-6 * (1 + abs(end[order]).max()))
+
+
+@settings(max_examples=50, deadline=None)
+@given(states(speed=0.0), states(speed=0.0), st.floats(0.05, 1.0))
+def test_the_duration_found_keeps_every_joint_within_its_speed(start, end, minimum):
+    limit = np.full(9, 1.0)
+    start[2] = end[2] = 0.0
+    duration = bridge_duration(start, end, limit, minimum)
+    assert duration >= minimum
+    motion = bridge(start, end, duration, RATE)
+    speed = np.abs(np.diff(motion.positions, axis=0)) / np.diff(motion.times)[:, None]
+    assert speed.max() <= 1.0 + 1e-9
+
+
+def heading_for_the_edge(k: int, speed: float) -> np.ndarray:
+    """Joint k 0.1 rad from its upper edge, moving at `speed` toward it; the rest still."""
+    state = at_rest((ARM.lower + ARM.upper) / 2)
+    state[0, k] = ARM.upper[k] - 0.1
+    state[1, k] = speed
+    return state
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 8), st.floats(1.0, 4.0), st.floats(0.3, 3.0))
+def test_a_braked_bridge_stops_inside_the_ranges_and_joins_both_ends(k, speed, minimum):
+    start = heading_for_the_edge(k, speed)
+    end = at_rest((ARM.lower + ARM.upper) / 2)
+    limit = np.full(9, max(1.0, 1.1 * speed))
+    motion = braked_bridge(start, end, limit, minimum, 0.3, ARM.lower, ARM.upper, RATE)
+    q = motion.positions
+    assert np.all(q >= ARM.lower) and np.all(q <= ARM.upper)
+    assert motion.duration >= minimum - 1e-9
+    samples = motion.at(np.minimum(np.arange(0.0, motion.duration + 1 / RATE, 1 / RATE),
+                                   motion.duration))
+    first = state_at(samples, 0, RATE)
+    np.testing.assert_allclose(first[0], start[0], atol=1e-12)
+    # it leaves at the present speed, slowing: no jump up in speed, no turning back at once
+    assert 0.0 < first[1][k] <= speed + 1e-9
+    np.testing.assert_allclose(samples[-1], end[0], atol=1e-9)
+    v = np.diff(samples, axis=0) * RATE
+    assert np.all(np.abs(v) <= limit + 1e-9)
+    # it stops before it goes on: the joint heading for the edge reverses once, at rest
+    assert np.sum(np.diff(np.sign(v[np.abs(v[:, k]) > 1e-6, k])) != 0) == 1
+
+
+def test_one_quintic_from_there_leaves_the_range_where_the_braked_bridge_does_not():
+    """Why a braked bridge: a single quintic carries the present speed through its whole
+    length, so one as long as the braked bridge runs the joint past its edge."""
+    start = heading_for_the_edge(8, 3.5)
+    end = at_rest((ARM.lower + ARM.upper) / 2)
+    limit = np.full(9, 4.0)
+    braked = braked_bridge(start, end, limit, 1.5, 0.3, ARM.lower, ARM.upper, RATE)
+    single = evaluate(quintic_coefficients(start, end, braked.duration),
+                      np.linspace(0, braked.duration, 200))
+    assert single[:, 8].max() > ARM.upper[8]
+    assert braked.positions[:, 8].max() <= ARM.upper[8]
