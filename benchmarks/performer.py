@@ -15,6 +15,7 @@ Run: python benchmarks/performer.py [--requests 60] [--seconds 20]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import queue
@@ -123,10 +124,11 @@ def main() -> None:
                               "--log", str(log)], stdout=out, stderr=subprocess.STDOUT,
                              text=True, env=env)
     url = f"http://127.0.0.1:{port}"
+    stack = contextlib.ExitStack()  # the event socket, closed however it ends
     try:
         wait_for_server(url, serve)
         events: queue.Queue = queue.Queue()
-        ws = connect(f"ws://127.0.0.1:{port}/events")
+        ws = stack.enter_context(connect(f"ws://127.0.0.1:{port}/events"))
         listening = threading.Event()
         listening.set()
 
@@ -202,8 +204,8 @@ def main() -> None:
         periods = np.diff(wall) / np.maximum(np.diff(np.array(ticks)), 1)
         jitter = np.abs(periods - 0.01) * 1e3
         listening.clear()
-        ws.close()
     finally:
+        stack.close()
         stop(serve, bus)
         out.close()
 

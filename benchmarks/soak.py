@@ -10,9 +10,11 @@ Run: python benchmarks/soak.py [--minutes 10] [--seed 1]
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import random
+import re
 import subprocess
 import tempfile
 import threading
@@ -42,6 +44,11 @@ def rss_mb(pid: int) -> float:
     return own + sum(rss_mb(c) for c in children)
 
 
+def refusal_kind(reason: str) -> str:
+    """A refusal's reason without its particulars (ids, figures), to count them by kind."""
+    return re.sub(r"\b(p\d+|[\d.]+)\b", "#", reason)[:90]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0)
@@ -63,9 +70,13 @@ def main() -> None:
     faults: list[dict] = []
     memory: list[tuple[float, float]] = []
     requests = Counter()
+    refusals: Counter = Counter()
+    started: list[str] = []
+    asked: dict[str, dict] = {}  # id -> the request's body
+    stack = contextlib.ExitStack()  # the event socket, closed however it ends
     try:
         wait_for_server(url, serve)
-        ws = connect(f"ws://127.0.0.1:{port}/events")
+        ws = stack.enter_context(connect(f"ws://127.0.0.1:{port}/events"))
         done = threading.Event()
 
         def listen() -> None:
@@ -78,8 +89,13 @@ def main() -> None:
                     return
                 if event["event"] in ("done", "cancelled", "refused", "failed"):
                     states[event["event"]] += 1
+                if event["event"] == "refused":
+                    refusals[refusal_kind(event.get("reason", ""))] += 1
+                if event["event"] == "started":
+                    started.append(event["id"])
                 if event["event"] == "fault":
-                    faults.append(event)
+                    faults.append({**event, "playing": asked.get(started[-1]) if started
+                                   else None})
 
         threading.Thread(target=listen, daemon=True).start()
         t0 = time.monotonic()
@@ -97,7 +113,9 @@ def main() -> None:
                 if emotion:
                     body["emotion"] = emotion
                     body["intensity"] = rng.choice([0.5, 1.0, 1.3])
-                post(url + "/perform", body)
+                answer = post(url + "/perform", body)
+                if "id" in answer:
+                    asked[answer["id"]] = body
                 requests["perform"] += 1
             elif r < 0.8:
                 post(url + "/mood", {"emotion": rng.choice(EMOTIONS), "intensity": 1.0,
@@ -112,8 +130,8 @@ def main() -> None:
             time.sleep(rng.uniform(0.2, 3.0))
         memory.append((time.monotonic() - t0, rss_mb(serve.pid)))
         done.set()
-        ws.close()
     finally:
+        stack.close()
         stop(serve, bus)
         out.close()
 
@@ -134,6 +152,7 @@ def main() -> None:
     worst = float(np.max(step / limit)) if len(step) else float("nan")
     print(f"soak: {args.minutes:g} min, requests {dict(requests)}, performances ended "
           f"{dict(states)}")
+    print(f"refusals by reason: {dict(refusals)}")
     print(f"faults: {len(faults)} {faults[:1]}")
     print(f"goals: {len(goals)} ticks, {outside} values outside the joint limits, {jumps} "
           f"per-tick steps faster than no-load speed (largest step {worst:.2f} of it)")

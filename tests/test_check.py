@@ -577,6 +577,28 @@ def test_tracking_of_a_step_fails_and_of_a_slow_move_passes(arm):
     assert 0.0 <= twist.tracking_lag <= 0.12
 
 
+def test_raw_tracking_error_stays_inside_what_the_hardware_supervisor_allows(arm):
+    """A brisk wrist swing the servo follows in shape (its lag only) but far behind: the raw
+    error would trip the bus supervisor's limit (0.35 rad), so the check refuses it beyond
+    tracking_limit; the same swing slower passes."""
+    def swing(slow: float) -> Trajectory:
+        t = np.linspace(0, 3 * slow, round(300 * slow) + 1)
+        q = np.tile(arm.rest_pose(), (len(t), 1))
+        q[:, J["wrist_dev"]] = -0.1 + 0.35 * np.sin(np.pi * t / t[-1]) ** 2 * np.sin(
+            18 * t / slow)
+        return Trajectory(t, q)
+
+    fast = check(swing(1.0), arm)
+    wrist = fast.joint("wrist_dev")
+    assert wrist.tracking_shape < fast.limits.tracking_tolerance  # it keeps the shape
+    assert wrist.tracking_max > fast.limits.tracking_limit == 0.30
+    raw = [v for v in fast.violations if v.kind == "tracking" and v.joint == "wrist_dev"]
+    assert raw and all(v.limit == 0.30 for v in raw)
+    assert check(swing(1.0), arm, limits=CheckLimits(tracking_limit=None)).feasible
+    slower = check(swing(1.3), arm)
+    assert slower.feasible and slower.joint("wrist_dev").tracking_max <= 0.30
+
+
 def test_simulation_can_be_skipped(arm):
     report = check(_hold(arm.rest_pose(), 0.5), arm, limits=FAST)
     assert report.control_rate is None

@@ -168,6 +168,20 @@ def test_play_hw_from_the_unpowered_arm_resting_on_a_stop_starts_at_the_range_ed
     assert_goals_in_ranges(bus_process)
 
 
+def test_what_the_check_passes_the_supervisor_lets_through(fake, tmp_path):
+    """The library's briskest pair, repaired until the check passes it, plays to the end: the
+    check bounds the simulated servos' raw lag (tracking_limit) inside the supervisor's
+    tracking limit, and the emulated servos lag as the simulated ones do."""
+    bus_process = fake()
+    bus_process.hold()
+    log = tmp_path / "run.jsonl"
+    code, out, err = finished(styler_play(bus_process, log, "youthful", "knock", "--fix"))
+    assert code == 0 and "completed: " in out, out + err
+    _, summary = run_log(log)
+    limit = CheckLimits().tracking_limit
+    assert max(summary["max_tracking_error"]) <= limit + 0.02 < 0.35
+
+
 # ---- faults ---------------------------------------------------------------------------------
 
 

@@ -69,7 +69,10 @@ class CheckLimits:
     trajectory delayed by that joint's best constant lag (0 to `max_lag`). Position servos at
     default P gains lag their goal by about b/kp = 40-70 ms (damping over gain, the velocity
     error constant) and sag under gravity; a constant lag does not change what the motion shows,
-    while lost amplitude, overshoot and saturation do. The raw error is reported too.
+    while lost amplitude, overshoot and saturation do. The raw error (the simulated joint against
+    its goal at the same instant) is what the hardware's supervisor watches, stopping the arm
+    beyond `safety.tracking_error_limit` (0.35 rad in hw/arm9.toml): `tracking_limit`
+    keeps it 0.05 rad inside that, for the real servos' differences from the model (None: off).
     `smoothing_cutoff` (Hz) replaces the interpolating spline with a smoothing spline whose
     gain is 1/(1 + (f/cutoff)⁴), for noisy or quantised input such as recorded positions: off by
     default because the hardware streams the samples as they are, jitter included.
@@ -81,6 +84,7 @@ class CheckLimits:
     derate: float = 0.8  # of the voltage-limited torque band, for peaks
     collision_tolerance: float = 0.002  # m of penetration allowed (coarse collision shapes)
     tracking_tolerance: float = 0.15  # rad, shape error after removing the servo lag
+    tracking_limit: float | None = 0.30  # rad, raw error: see above
     max_lag: float = 0.12  # s, the longest lag not counted as shape error
     hand_speed_limit: float | None = None  # m/s, hand site speed (people nearby)
     check_rate: float = 200.0  # Hz, samples of the spline for limits, speed, torque, contacts
@@ -94,7 +98,7 @@ class CheckLimits:
         positive = ("check_rate", "control_rate", "velocity_fraction", "derate",
                     "tracking_tolerance")
         non_negative = ("margin", "collision_tolerance", "max_lag")
-        optional = ("velocity_limit", "hand_speed_limit", "smoothing_cutoff")
+        optional = ("velocity_limit", "hand_speed_limit", "smoothing_cutoff", "tracking_limit")
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name in ("heat_before", "heat_after"):
@@ -565,10 +569,16 @@ def _tracking(trajectory: Trajectory, arm: Arm, limits: CheckLimits) -> _Trackin
         shape_err[:, cols] = np.abs(sim.qpos[:, cols] - ref[:, cols])
     violations: list[Violation] = []
     over = shape_err > limits.tracking_tolerance
+    raw = np.abs(err)
+    far = raw > (np.inf if limits.tracking_limit is None else limits.tracking_limit)
     for j, name in enumerate(JOINTS):
         violations += _episodes("tracking", name, sim.times, sim.timestep, over[:, j],
                                 shape_err[:, j], shape_err[:, j],
                                 np.full(len(sim.times), limits.tracking_tolerance), "simulated")
+        if far[:, j].any():
+            violations += _episodes("tracking", name, sim.times, sim.timestep, far[:, j],
+                                    raw[:, j], raw[:, j],
+                                    np.full(len(sim.times), limits.tracking_limit), "simulated")
     contacts, _ = _contacts_and_hand(arm, coarse_q, limits.collision_tolerance)
     for pair, (mask, depth) in contacts.items():
         violations += _episodes("collision", pair, coarse_t, stride * sim.timestep, mask, depth,
