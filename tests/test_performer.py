@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import queue
+import time
 
 import numpy as np
 import pytest
@@ -78,6 +79,33 @@ def test_stop_holds_within_half_a_second_and_clears_the_queue(performer):
     ticks, q = goals(performer.log)
     after = q[ticks >= stopped["tick"]]
     assert len(after) and np.ptp(after, axis=0).max() == 0.0  # held: the goal does not move
+
+
+def test_cancelling_a_committed_gesture_drops_it_or_stops_it_as_it_starts(performer):
+    """A queued knock is committed to the plan while the wave before it plays (its entry
+    planned ahead). Cancelled then, it never starts if its first goal was more than the lead
+    away (else it stops smoothly as it starts); the wave still ends done, and what was queued
+    after the knock plays next."""
+    events = performer.subscribe()
+    wave = performer.perform("wave")
+    knock = performer.perform("knock", "angry")
+    bow = performer.perform("bow")
+    next_event(events, "started", wave.id)
+    while knock.entry is None:  # a state: committed, its goals in the plan
+        assert not knock.ended and knock.state == "queued"
+        time.sleep(0.005)
+    with performer._lock:  # the plan cannot change while we look and cancel
+        seg = next(s for s in performer._plan if s.performance is knock)
+        ahead = seg.start >= performer._tick + performer.lead_ticks
+        knock.cancel()
+    next_event(events, "done", wave.id)
+    seen = []
+    while (event := events.get(timeout=WAIT))["event"] != "started" or event["id"] != bow.id:
+        seen.append(event)
+    next_event(events, "done", bow.id)
+    assert knock.state == "cancelled" and knock.reason == "cancelled by the caller"
+    if ahead:
+        assert not [e for e in seen if e["id"] == knock.id and e["event"] == "started"]
 
 
 def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):

@@ -39,6 +39,7 @@ class Performance:
     _done: threading.Event = field(default_factory=threading.Event, repr=False)
     _cancel: Any = field(default=None, repr=False)  # set by the performer
     _progress: float = field(default=0.0, repr=False)  # share played, when re-styled
+    _stop_on_start: bool = field(default=False, repr=False)  # cancelled on its way in
 
     def wait(self, timeout: float | None = None) -> State:
         """Block until the performance has ended (or `timeout` s); returns its state."""

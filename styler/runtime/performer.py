@@ -315,11 +315,27 @@ class Performer:
         return handle
 
     def cancel(self, handle: Performance) -> None:
-        """Drop a queued performance, or stop the playing one smoothly."""
+        """Drop a queued performance, or stop the playing one smoothly. One committed to the
+        plan but not begun is taken out of it (what was committed after it is queued again,
+        in order); one whose entry is already on its way to the loop stops smoothly as it
+        starts."""
         with self._lock:
             if handle in self._pending:
                 self._pending.remove(handle)
                 self._end(handle, "cancelled", "cancelled by the caller")
+                return
+            seg = next((s for s in self._plan if s.performance is handle), None)
+            if seg is not None and self._playing is not handle and not handle.ended:
+                if seg.start < self._tick + self.lead_ticks:
+                    handle._stop_on_start = True
+                    return
+                later = [s.performance for s in self._plan if s.start > seg.start
+                         and s.performance is not None and not s.performance.ended]
+                self._cut(seg.start)
+                self._pending.extendleft(reversed(later))
+                self._end(handle, "cancelled", "cancelled by the caller")
+                self._publish()
+                self._wake.set()
                 return
             playing = self._playing is handle
         if playing:
@@ -913,6 +929,11 @@ class Performer:
                 return
             handle.state = "playing"
             self._playing = handle
+            if handle._stop_on_start:  # cancelled as its entry was already streaming
+                self._emit("started", handle, **{k: v for k, v in event.items()
+                                                 if k != "event"})
+                self._stop_motion(clear=False, reason="cancelled by the caller")
+                return
         if kind == "done" and handle is not None:
             if self._playing is handle:
                 self._playing = None
