@@ -108,6 +108,22 @@ def test_cancelling_a_committed_gesture_drops_it_or_stops_it_as_it_starts(perfor
         assert not [e for e in seen if e["id"] == knock.id and e["event"] == "started"]
 
 
+def test_a_cut_in_cancelled_as_soon_as_asked_ends_cancelled_without_a_jump(performer):
+    """perform(when="now") commits the cut-in before it returns, its first goal a lead ahead;
+    cancelled at once, it is dropped (if that is still ahead) or stopped smoothly as it
+    starts: either way it ends cancelled, never done, and no goal steps faster than a servo."""
+    events = performer.subscribe()
+    wave = performer.perform("wave", "happy", when="now")
+    assert wave.entry is not None  # committed
+    wave.cancel()
+    assert wave.wait(WAIT) == "cancelled" and wave.reason == "cancelled by the caller"
+    later = performer.perform("bow", when="now")
+    next_event(events, "done", later.id)
+    assert wave.state == "cancelled"
+    assert np.all(performer.stats.max_step * performer.rate <= np.array(
+        [s.no_load_speed for s in load_arm().servos]))
+
+
 def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):
     """A mood-styled wave re-styled sad while it plays stays the same performance, ends later
     than it would have neutral, and never jumps."""
