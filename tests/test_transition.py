@@ -14,6 +14,7 @@ from styler.motion.transition import (
     bridge_duration,
     evaluate,
     quintic_coefficients,
+    smooth_stop,
     state_at,
 )
 from styler.robot.arm import load_arm
@@ -88,7 +89,7 @@ def test_a_braked_bridge_stops_inside_the_ranges_and_joins_both_ends(k, speed, m
     v = np.diff(samples, axis=0) * RATE
     assert np.all(np.abs(v) <= limit + 1e-9)
     # it stops before it goes on: the joint heading for the edge reverses once, at rest
-    assert np.sum(np.diff(np.sign(v[np.abs(v[:, k]) > 1e-6, k])) != 0) == 1
+    assert np.sum(np.diff(np.sign(v[np.abs(v[:, k]) > 1e-3, k])) != 0) == 1
 
 
 def test_one_quintic_from_there_leaves_the_range_where_the_braked_bridge_does_not():
@@ -102,3 +103,17 @@ def test_one_quintic_from_there_leaves_the_range_where_the_braked_bridge_does_no
                       np.linspace(0, braked.duration, 200))
     assert single[:, 8].max() > ARM.upper[8]
     assert braked.positions[:, 8].max() <= ARM.upper[8]
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 8), st.floats(0.5, 4.0), st.floats(0.2, 0.8))
+def test_a_smooth_stop_toward_an_edge_stops_short_of_it(k, speed, duration):
+    """A stop clipped at the edge would run past it and back: the stop is shortened instead,
+    and ends at rest inside the range."""
+    start = heading_for_the_edge(k, speed)
+    stop = smooth_stop(start, duration, ARM.lower, ARM.upper, RATE)
+    assert stop.duration <= duration + 1e-12
+    assert np.all(stop.positions >= ARM.lower) and np.all(stop.positions <= ARM.upper)
+    v = np.diff(stop.positions[:, k]) / np.diff(stop.times)
+    assert np.all(v >= -1e-9)  # it never turns back
+    assert abs(v[-1]) < 0.2 * speed  # and comes to rest

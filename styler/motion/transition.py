@@ -82,24 +82,29 @@ def stopping_point(state: np.ndarray, duration: float, lower: np.ndarray,
     return at_rest(np.clip(state[0] + 0.5 * duration * state[1], lower, upper))
 
 
+def smooth_stop(start: np.ndarray, duration: float, lower: np.ndarray, upper: np.ndarray,
+                rate: float, name: str = "transition") -> Trajectory:
+    """A quintic from `start` to rest, over `duration` s or less (by BRAKE_SHORTER) where a
+    joint heading for the edge of its range would come within EDGE of it (a stop clipped at
+    the edge would run past it and back); raises ValueError if none is short enough."""
+    q = start[0]
+    lower, upper = np.minimum(lower + EDGE, q), np.maximum(upper - EDGE, q)
+    while duration >= 2.0 / rate:
+        stop = bridge(start, stopping_point(start, duration, lower, upper), duration, rate, name)
+        if np.all(stop.positions >= lower) and np.all(stop.positions <= upper):
+            return stop
+        duration *= BRAKE_SHORTER
+    raise ValueError("no smooth stop from here stays within the joint ranges")
+
+
 def braked_bridge(start: np.ndarray, end: np.ndarray, speed_limit: np.ndarray, minimum: float,
                   brake: float, lower: np.ndarray, upper: np.ndarray, rate: float) -> Trajectory:
-    """A bridge that first stops smoothly and then goes from rest to `end`, at least `minimum`
-    s long and within `speed_limit`: for a start too fast to join `end` by one quintic, which
-    carries the present speed along the whole bridge (the longer, the further out of the
-    ranges). The stop takes `brake` s, or less (by BRAKE_SHORTER) where a joint heading for
-    the edge of its range would come within EDGE of it; raises ValueError if none is short
-    enough."""
-    lower, upper = lower + EDGE, upper - EDGE
-    duration = brake
-    while True:
-        rest = stopping_point(start, duration, lower, upper)
-        stop = bridge(start, rest, duration, rate)
-        if np.all(stop.positions >= lower) and np.all(stop.positions <= upper):
-            break
-        duration *= BRAKE_SHORTER
-        if duration < 2.0 / rate:
-            raise ValueError("no smooth stop from here stays within the joint ranges")
+    """A bridge that first stops smoothly (`smooth_stop` over `brake` s) and then goes from
+    rest to `end`, at least `minimum` s long and within `speed_limit`: for a start too fast
+    to join `end` by one quintic, which carries the present speed along the whole bridge
+    (the longer, the further out of the ranges)."""
+    stop = smooth_stop(start, brake, lower, upper, rate)
+    rest = at_rest(stop.positions[-1])
     go_time = bridge_duration(rest, end, speed_limit, max(minimum - stop.duration, 2.0 / rate))
     go = bridge(rest, end, go_time, rate)
     times = np.concatenate([stop.times, stop.times[-1] + go.times[1:]])

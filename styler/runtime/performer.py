@@ -42,6 +42,7 @@ from styler.motion.transition import (
     braked_bridge,
     bridge,
     bridge_duration,
+    smooth_stop,
     state_at,
     stopping_point,
 )
@@ -758,9 +759,12 @@ class Performer:
         with self._lock:
             splice = self._tick + self.lead_ticks
             state = self._splice_state(splice)
-            end = stopping_point(state, STOP_TIME, self.arm.lower, self.arm.upper)
-            duration = bridge_duration(state, end, np.inf, STOP_TIME)
-            stop = bridge(state, end, duration, self.rate, "stop")
+            try:  # shorter where a joint heads for its edge, which it would run past
+                stop = smooth_stop(state, STOP_TIME, self.arm.lower, self.arm.upper, self.rate,
+                                   "stop")
+            except ValueError:  # even the shortest would: the goals are clamped at the wire
+                end = stopping_point(state, STOP_TIME, self.arm.lower, self.arm.upper)
+                stop = bridge(state, end, STOP_TIME, self.rate, "stop")
             goals = self._samples(stop)
             if self._playing is not None:
                 self._end(self._playing, "cancelled", reason)
