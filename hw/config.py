@@ -54,11 +54,6 @@ class BusSettings:
     baud: int
 
 
-CHECK_TRACKING_MARGIN = 0.05
-"""rad the physics check keeps the simulated servos' raw lag inside the supervisor's tracking
-error limit (the real servos differ from the model)."""
-
-
 @dataclass(frozen=True)
 class SafetySettings:
     """What the streaming layer does on a fault, and when it calls it one."""
@@ -66,13 +61,6 @@ class SafetySettings:
     safe_state: str  # "hold" | "torque_off"
     tracking_error_limit: float  # rad
     watchdog: int  # servo Bus Watchdog (98), 20 ms units, 0 = off
-
-    def check_tracking_limit(self, default: float | None) -> float:
-        """The physics check's raw tracking limit under this supervisor: its own `default`,
-        or less where the supervisor stops the arm sooner (so a checked motion is not stopped
-        for lagging)."""
-        under = self.tracking_error_limit - CHECK_TRACKING_MARGIN
-        return under if default is None else min(default, under)
 
 
 @dataclass(frozen=True)

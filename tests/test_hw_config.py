@@ -103,19 +103,3 @@ def test_unreadable_or_invalid_file(tmp_path):
         load_config(tmp_path / "missing.toml")
     with pytest.raises(InputError, match="TOML"):
         load_config(write(tmp_path, "[bus\nport="))
-
-
-def test_the_check_refuses_what_a_stricter_supervisor_would_stop(tmp_path):
-    """A configuration whose supervisor stops the arm at 0.25 rad of tracking error makes the
-    performer's check keep the simulated lag within 0.20 rad; the default arm keeps the
-    check's own 0.30 (inside 0.35)."""
-    from styler.physics.check import CheckLimits
-    from styler.runtime import HwBackend, Performer
-
-    strict = write(tmp_path, "[safety]\ntracking_error_limit = 0.25\n")
-    assert load_config(strict).safety.check_tracking_limit(0.30) == pytest.approx(0.20)
-    assert load_config().safety.check_tracking_limit(0.30) == pytest.approx(0.30)
-    assert load_config(strict).safety.check_tracking_limit(None) == pytest.approx(0.20)
-    performer = Performer(HwBackend("/dev/null", config=strict), prepare_ahead=False)
-    assert performer.limits.tracking_limit == pytest.approx(0.20)
-    assert CheckLimits().tracking_limit == 0.30

@@ -392,13 +392,6 @@ def cmd_play(args: argparse.Namespace) -> int:
         from styler.cli.hardware import check_hw_options, run_play
 
         port = check_hw_options(args.port, args.baud, args.config, args.log)
-        from dataclasses import replace
-
-        from hw.config import load_config
-
-        safety = load_config(args.config).safety  # checked what its supervisor would stop
-        limits = replace(limits, tracking_limit=safety.check_tracking_limit(
-            limits.tracking_limit))
         return run_play(_prepare(args, limits), port=port, baud=args.baud,
                         rate=args.control_rate, config=args.config, log=args.log,
                         end=args.end, torque_off_at_end=args.torque_off_at_end)

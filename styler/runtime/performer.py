@@ -154,10 +154,6 @@ class Performer:
         self.rate = float(rate)
         self.arm = arm or load_arm()
         self.limits = limits or CheckLimits(control_rate=self.rate)
-        safety = getattr(getattr(backend, "config", None), "safety", None)
-        if safety is not None:  # the arm's supervisor: what it would stop, the check refuses
-            self.limits = replace(self.limits, tracking_limit=safety.check_tracking_limit(
-                self.limits.tracking_limit))
         self.lead_ticks = max(1, math.ceil(lead * self.rate))
         self.idle_enabled = idle
         self.prepare_ahead = prepare_ahead
