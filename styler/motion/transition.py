@@ -17,10 +17,10 @@ GROWTH = 1.15
 """Factor by which `bridge_duration` lengthens a bridge until it is slow enough."""
 
 BRAKE_SHORTER = 0.7
-"""Factor by which `braked_bridge` shortens a stop that would pass the edge of a range."""
+"""Factor by which `smooth_stop` shortens a stop that would pass the edge of a range."""
 
 EDGE = 0.01
-"""rad from the edge of its range within which `braked_bridge` stops no joint."""
+"""rad from the edge of its range within which `smooth_stop` stops no joint."""
 
 LONGEST = 30.0
 """Longest bridge, s: beyond it a speed limit is not met by waiting."""

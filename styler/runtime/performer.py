@@ -933,11 +933,6 @@ class Performer:
                 return
             handle.state = "playing"
             self._playing = handle
-            if handle._stop_on_start:  # cancelled as its entry was already streaming
-                self._emit("started", handle, **{k: v for k, v in event.items()
-                                                 if k != "event"})
-                self._stop_motion(clear=False, reason="cancelled by the caller")
-                return
         if kind == "done" and handle is not None:
             if self._playing is handle:
                 self._playing = None
@@ -947,6 +942,8 @@ class Performer:
             return
         extra = {k: v for k, v in event.items() if k != "event"}
         self._emit(kind, handle, **extra)
+        if kind == "started" and handle is not None and handle._stop_on_start:
+            self._stop_motion(clear=False, reason="cancelled by the caller")  # on its way in
 
     def _end(self, handle: Performance, state: str, reason: str = "", **extra: Any) -> None:
         if handle.finish(state, reason):
