@@ -183,7 +183,8 @@ def main() -> None:
             time.sleep(0.3 + 0.2 * (k % 3))  # cut in at different moments of the gesture
         walls = ticks_wall(log)
         to_wire = [walls[t] - s for s, t in started_ticks if t in walls]
-        replans = get(url + "/state")["replans"]
+        state = get(url + "/state")
+        replans, outrun = state["replans"], state["outrun"]
 
         # jitter while 10 requests a second arrive (queue, now and if_idle mixed)
         first_tick = max(walls) if walls else 0
@@ -221,7 +222,8 @@ def main() -> None:
           f"p99 {pct(warm, 99) * ms:.1f} ms, max {max(warm, default=0) * ms:.1f} ms; "
           f"{len(cold)} first of their pair (styled, checked and repaired first): "
           f"max {max(cold, default=0) * ms:.1f} ms")
-    print(f"  cut-ins planned again further ahead (planning outlasted the lead): {replans}")
+    print(f"  cut-ins planned again further ahead (planning outlasted the lead): {replans}, "
+          f"of which the loop refused (it had got to the splice first): {outrun}")
     slowest = np.argsort(to_event)[::-1][:3]
     print("  slowest: " + ", ".join(f"request {k} {to_event[k] * ms:.0f} ms" for k in slowest))
     print(f"latency POST /perform (when=now) -> first new goal on the wire, {len(to_wire)}: "

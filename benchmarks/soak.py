@@ -129,6 +129,7 @@ def main() -> None:
                 requests["state"] += 1
             time.sleep(rng.uniform(0.2, 3.0))
         memory.append((time.monotonic() - t0, rss_mb(serve.pid)))
+        final = get(url + "/state")
         done.set()
     finally:
         stack.close()
@@ -156,6 +157,8 @@ def main() -> None:
     print(f"faults: {len(faults)} {faults[:1]}")
     print(f"goals: {len(goals)} ticks, {outside} values outside the joint limits, {jumps} "
           f"per-tick steps faster than no-load speed (largest step {worst:.2f} of it)")
+    print(f"changes of the plan the loop refused (it had got to them first, made again "
+          f"further ahead): {final['outrun']}; commits planned again: {final['replans']}")
     print(f"server output: {(tmp / 'serve.out').read_text().strip()!r}")
     print("server RSS (MB, with its control loop) over time: "
           + ", ".join(f"{t:.0f}s {m:.0f}" for t, m in memory))

@@ -120,8 +120,88 @@ def test_a_cut_in_cancelled_as_soon_as_asked_ends_cancelled_without_a_jump(perfo
     later = performer.perform("bow", when="now")
     next_event(events, "done", later.id)
     assert wave.state == "cancelled"
-    assert np.all(performer.stats.max_step * performer.rate <= np.array(
-        [s.no_load_speed for s in load_arm().servos]))
+    assert within_speed(performer)
+
+
+def held_up(performer: Performer, times: int = 1, past: int = 20) -> list[int]:
+    """Hold up the performer's next `times` changes of the plan until the loop is `past`
+    ticks beyond the tick each starts at (a thread preempted for longer than the lead, on a
+    loaded machine): the loop must refuse each. Returns their ticks."""
+    send, held = performer._control.send_goals, []
+
+    def late(writes, clear=(0, 0), guard=None):
+        if guard is not None and len(held) < times:
+            held.append(guard)
+            while performer._tick <= guard + past:  # a state: the loop has gone past it
+                time.sleep(0.001)
+        return send(writes, clear, guard)
+
+    performer._control.send_goals = late
+    return held
+
+
+def within_speed(performer: Performer) -> bool:
+    """No goal sent stepped faster than a servo can move, and none came late."""
+    stats = performer.stats
+    return bool(np.all(stats.max_step * performer.rate <= np.array(
+        [s.no_load_speed for s in load_arm().servos]))) and stats.starved == 0
+
+
+@pytest.fixture
+def quiet(tmp_path):
+    """A performer without the idle motion: every change of the plan is the test's own."""
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as p:
+        yield p
+
+
+def test_a_stop_the_loop_outran_is_made_again_further_ahead(quiet):
+    """A stop held up past its splice while a knock moves fast is refused by the loop (the
+    knock's goals go on untouched) and made again further ahead: the knock ends cancelled,
+    the arm stops, and no goal jumps (accepted late, its goals would have)."""
+    events = quiet.subscribe()
+    knock = quiet.perform("knock", "angry")
+    next_event(events, "marker", knock.id)  # in the middle of the knocking, moving fast
+    held = held_up(quiet, times=2)
+    quiet.stop()
+    next_event(events, "stopped")
+    assert len(held) == 2 and knock.state == "cancelled"
+    assert within_speed(quiet)
+
+
+def test_a_cut_in_the_loop_outran_is_planned_again(quiet):
+    """A cut-in held up past its splice is refused and planned again further ahead: it
+    plays, what it cut in on is cancelled, and no goal jumps."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave", "happy")
+    next_event(events, "started", wave.id)
+    held = held_up(quiet)
+    replans = quiet.replans
+    bow = quiet.perform("bow", when="now")
+    assert bow.wait(WAIT) == "done" and wave.state == "cancelled"
+    assert len(held) == 1 and quiet.replans > replans
+    assert within_speed(quiet)
+
+
+def test_a_committed_gesture_cancelled_too_late_to_drop_stops_as_it_starts(quiet):
+    """A queued bow committed behind a wave, cancelled while its drop from the plan is held
+    up past its first tick: the loop refuses the drop, so the bow starts and stops smoothly
+    at once; it ends cancelled, the wave done, and no goal jumps."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave")
+    bow = quiet.perform("bow")
+    next_event(events, "started", wave.id)
+    while bow.entry is None:  # a state: committed, its goals in the plan
+        assert not bow.ended
+        time.sleep(0.005)
+    held = held_up(quiet)
+    with quiet._lock:  # the plan cannot change while we look and cancel
+        seg = next(s for s in quiet._plan if s.performance is bow)
+        ahead = seg.start >= quiet._tick + quiet.lead_ticks  # else it stops as it starts
+        bow.cancel()
+    assert bow.wait(WAIT) == "cancelled" and wave.state == "done"
+    next_event(events, "stopped")
+    assert len(held) == int(ahead)
+    assert within_speed(quiet)
 
 
 def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):
@@ -135,8 +215,7 @@ def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):
     done = next_event(events, "done", wave.id)
     assert wave.state == "done"
     assert (done["tick"] - started["tick"]) / performer.rate > neutral + (wave.entry or 0)
-    assert np.all(performer.stats.max_step * performer.rate <= np.array(
-        [s.no_load_speed for s in load_arm().servos]))
+    assert within_speed(performer)
 
 
 def test_unknown_names_and_bad_options_queue_nothing(performer):

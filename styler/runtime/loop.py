@@ -1,8 +1,14 @@
 """The control loop: a process of its own that owns the backend and sends one goal per tick.
 
-The performer writes goals ahead into a shared ring of slots, each stamped with the tick it is
-for; at each tick the loop sends its slot when the stamp matches, else holds the last goal. A
-process, not a thread, so that no planning and no HTTP request in the performer's process can
+The performer sends goals ahead on a socket; the loop keeps them in a ring of slots, each
+stamped with the tick it is for, and at each tick sends its slot when the stamp matches, else
+holds the last goal. A change of the plan (a cut-in, a stop, a new segment) is applied by the
+loop itself between two ticks, and only if it has not yet sent the tick the change starts at;
+otherwise the old plan goes on untouched and the performer plans again further ahead. So no
+goal of an old plan is ever followed by one of a new plan it does not join (a performer
+stalled for longer than its lead, on a loaded machine, used to cause exactly that jump).
+
+A process, not a thread, so that no planning and no HTTP request in the performer's process can
 hold the interpreter lock the loop needs at each tick (on two cores that cost 30 ms periods).
 
 The loop reports each tick (its number, the wall time the goal was written, the pose read) and
@@ -38,6 +44,9 @@ from styler.runtime.backends import Backend, BackendFault
 RING = 1024
 """Goal slots in the ring (10 s at 100 Hz): how far ahead the performer may write."""
 
+ACK_TIMEOUT = 5.0
+"""s the performer waits for the loop to take or refuse a change of the plan."""
+
 REALTIME_PRIORITY = 20
 """SCHED_FIFO priority the loop asks for (1-99; ros2_control's default is 50, for a whole
 controller manager): above every normal process, below the kernel's own threads."""
@@ -51,40 +60,82 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @dataclass
 class GoalStats:
-    """Figures of the goals the loop has sent: the largest per-tick step per joint (rad), goals
+    """Figures of the goals the loop has sent: the largest step per joint (rad per tick, over
+    the ticks between two goals sent: an overrun skips ticks, the plan stays on time), goals
     with a joint outside its range (the backends clamp them at the wire; a correct plan has
-    none), ticks sent."""
+    none), ticks sent, ticks skipped by overruns, and ticks starved (held because their goals
+    came after the loop had got there: a performer held up for seconds)."""
 
     max_step: np.ndarray
     outside: int = 0
     ticks: int = 0
+    skipped: int = 0
+    starved: int = 0
+
+
+NEXT, OUTSIDE, TICKS, SKIPPED, STARVED, ACK_OK, ACK = range(7)
+"""The shared header's fields (int64): the next tick, the counts of GoalStats, and the last
+change of the plan the loop answered (its number, and whether it was taken)."""
 
 
 class _Shared:
-    """The memory both processes map: the next tick, counts, the ring's stamps and goals, the
-    largest steps."""
+    """The memory both processes map: the header, then the largest steps."""
 
     def __init__(self, buffer, joints: int):
         self.buffer = buffer
-        self.header = np.frombuffer(buffer, np.int64, 3)  # next tick, outside, ticks
-        self.stamps = np.frombuffer(buffer, np.int64, RING, 3 * 8)
-        at = (3 + RING) * 8
-        self.max_step = np.frombuffer(buffer, np.float64, joints, at)
-        self.slots = np.frombuffer(buffer, np.float64, RING * joints,
-                                   at + joints * 8).reshape(RING, joints)
+        self.header = np.frombuffer(buffer, np.int64, ACK + 1)
+        self.max_step = np.frombuffer(buffer, np.float64, joints, (ACK + 1) * 8)
 
     @staticmethod
     def size(joints: int) -> int:
-        return (3 + RING + joints + RING * joints) * 8
+        return (ACK + 1 + joints) * 8
+
+    @staticmethod
+    def joints(size: int) -> int:
+        return size // 8 - (ACK + 1)
+
+
+class Ring:
+    """The loop's goals ahead: RING slots, each stamped with the tick it is for."""
+
+    def __init__(self, joints: int):
+        self.stamps = np.full(RING, -1, np.int64)
+        self.slots = np.zeros((RING, joints))
+
+    def take(self, tick: int) -> np.ndarray | None:
+        """The goal for `tick`, or None if there is none."""
+        slot = tick % RING
+        return self.slots[slot].copy() if self.stamps[slot] == tick else None
+
+    def apply(self, tick: int, guard: int | None, clear: tuple[int, int],
+              writes: list[tuple[int, np.ndarray]]) -> tuple[bool, int]:
+        """Goals from the performer, `tick` being the next to send. A change of the plan from
+        tick `guard` on is taken whole or, if `guard` has passed, not at all: first the ticks
+        `clear` are forgotten, then each (first tick, goals) is written. Returns whether it
+        was taken, and how many of its goals came for ticks already sent (starved ticks)."""
+        if guard is not None and guard < tick:
+            return False, 0
+        starved = 0
+        a, b = clear
+        if b > a:
+            self.stamps[np.arange(max(a, tick), min(b, tick + RING)) % RING] = -1
+        for first, goals in writes:
+            ticks = first + np.arange(len(goals))
+            ahead = (ticks >= tick) & (ticks < tick + RING)  # a late top-up: what is left
+            starved += int(np.count_nonzero(ticks < tick))
+            self.slots[ticks[ahead] % RING] = goals[ahead]
+            self.stamps[ticks[ahead] % RING] = ticks[ahead]
+        return True, starved
 
 
 class Loop:
-    """The performer's side of the control loop's process: start it, write goals ahead, read its
+    """The performer's side of the control loop's process: start it, send goals ahead, read its
     reports, stop it. Every method is safe to call from any thread.
 
     The process is a fresh interpreter (`loop.main`), not a fork of this
     threaded one, nor multiprocessing's spawn (which would run the caller's script again); it
-    inherits a socket for messages and a memory-mapped file for the ring."""
+    inherits a socket for messages and a memory-mapped file for the header (its next tick,
+    its figures, its answers to changes of the plan)."""
 
     def __init__(self, backend: Backend, rate: float, lower: np.ndarray, upper: np.ndarray):
         self._setup = (backend, float(rate), np.asarray(lower, float), np.asarray(upper, float))
@@ -93,11 +144,10 @@ class Loop:
         self._file = tempfile.TemporaryFile(dir=shm)  # noqa: SIM115 (closed by join)
         self._file.truncate(_Shared.size(joints))
         self._shared = _Shared(mmap.mmap(self._file.fileno(), _Shared.size(joints)), joints)
-        self._shared.stamps[:] = -1
-        self.stamps, self.slots = self._shared.stamps, self._shared.slots
         self._conn: Connection | None = None
         self._process: subprocess.Popen | None = None
         self._send_lock = threading.Lock()
+        self._changes = 0  # changes of the plan sent
         self.priority = ""  # the loop's scheduling, in words (set by start)
 
     def start(self) -> np.ndarray:
@@ -131,22 +181,33 @@ class Loop:
     @property
     def next_tick(self) -> int:
         """The next tick the loop sends."""
-        return int(self._shared.header[0])
+        return int(self._shared.header[NEXT])
 
-    def write(self, first: int, goals: np.ndarray) -> None:
-        """Goals for ticks `first`, `first` + 1, ... (at most RING of them). A slot is
-        stamped after its goal is written, so a slot of an older tick is never taken for its
-        new one; a slot rewritten for the same tick (a cut) is taken old or new, which agree
-        where the loop can be (a cut's bridge starts from the old plan's state)."""
-        ticks = first + np.arange(len(goals))
-        index = ticks % RING
-        self.slots[index] = goals
-        self.stamps[index] = ticks
-
-    def clear(self, first: int, end: int) -> None:
-        """Forget the goals written for ticks `first` to `end` (the loop holds there)."""
-        if end > first:
-            self.stamps[np.arange(first, min(end, first + RING)) % RING] = -1
+    def send_goals(self, writes: list[tuple[int, np.ndarray]], clear: tuple[int, int] = (0, 0),
+                   guard: int | None = None) -> bool:
+        """Goals for the ring (see `Ring.apply`): each (first tick, goals), at most RING ticks
+        ahead, after forgetting the ticks `clear`. Without a
+        `guard`, a top-up, sent without waiting. With one, a change of the plan from that tick:
+        this waits for the loop's answer and is True only if the loop took it (False too if
+        the loop has gone)."""
+        with self._send_lock:
+            change = 0
+            if guard is not None:
+                self._changes += 1
+                change = self._changes
+            try:
+                self._conn.send(("goals", guard, clear, writes))
+            except (OSError, AttributeError):
+                return False
+        if guard is None:
+            return True
+        header = self._shared.header
+        deadline = time.perf_counter() + ACK_TIMEOUT
+        while header[ACK] < change:
+            if time.perf_counter() > deadline or self._process.poll() is not None:
+                return False
+            time.sleep(0.0005)
+        return bool(header[ACK_OK])
 
     def recv(self) -> tuple | None:
         """The loop's next report (blocking); None once the process has gone."""
@@ -174,7 +235,8 @@ class Loop:
     def stats(self) -> GoalStats:
         """The goal stream's figures so far."""
         header = self._shared.header
-        return GoalStats(self._shared.max_step.copy(), int(header[1]), int(header[2]))
+        return GoalStats(self._shared.max_step.copy(), int(header[OUTSIDE]), int(header[TICKS]),
+                         int(header[SKIPPED]), int(header[STARVED]))
 
     def join(self, timeout: float) -> None:
         """Wait for the process to end (it is killed after `timeout`)."""
@@ -200,9 +262,9 @@ def _run(conn: Connection, shared: _Shared) -> None:
         conn.send(("error", *_flat(e)))
         return
     conn.send(("opened", present, _realtime()))
-    header, stamps, slots, max_step = shared.header, shared.stamps, shared.slots, \
-        shared.max_step
-    last = np.clip(present, lower, upper)
+    header, max_step = shared.header, shared.max_step
+    ring = Ring(len(lower))
+    last, last_tick = np.clip(present, lower, upper), -1
     dt = 1.0 / rate
     tick, next_time = 0, time.perf_counter()
     health = getattr(backend, "health", None)
@@ -210,16 +272,13 @@ def _run(conn: Connection, shared: _Shared) -> None:
         while True:
             wait_until(next_time)
             late = int((time.perf_counter() - next_time) / dt)
-            slot = tick % RING
-            goal = last
-            if stamps[slot] == tick:
-                fresh = slots[slot].copy()
-                if stamps[slot] == tick:
-                    goal = fresh
-            np.maximum(max_step, np.abs(goal - last), out=max_step)
-            header[1] += int(np.any((goal < lower - 1e-9) | (goal > upper + 1e-9)))
-            header[2] += 1
-            last = goal
+            goal = ring.take(tick)
+            if goal is None:
+                goal = last
+            np.maximum(max_step, np.abs(goal - last) / (tick - last_tick), out=max_step)
+            header[OUTSIDE] += int(np.any((goal < lower - 1e-9) | (goal > upper + 1e-9)))
+            header[TICKS] += 1
+            last, last_tick = goal, tick
             wall = time.time()
             try:
                 feedback = backend.send(goal, tick)
@@ -237,28 +296,47 @@ def _run(conn: Connection, shared: _Shared) -> None:
                 report.append(health)
             conn.send(tuple(report))
             tick += 1 + late  # an overrun skips ticks: the plan stays on time
-            header[0] = tick
+            header[SKIPPED] += late
+            header[NEXT] = tick
             next_time += (1 + late) * dt
             if os.getppid() != parent:
                 os._exit(0)  # the performer died: leave the servos to their watchdog
-            if conn.poll():
-                command = conn.recv()
-                if command[0] == "estop":
-                    conn.send(("estopped", backend.safe_stop()))
-                    break
-                if command[0] == "close":
-                    return
-        conn.send(("ended",))
-        while True:  # after a fault or an estop: answer until closed
-            command = conn.recv()
-            if command[0] == "estop":
+            command = _obey(conn, ring, header, tick)
+            if command == "estop":
                 conn.send(("estopped", backend.safe_stop()))
-            elif command[0] == "close":
+                break
+            if command == "close":
+                return
+        conn.send(("ended",))
+        while True:  # after a fault or an estop: answer until closed (no change is taken)
+            command = _obey(conn, None, header, tick, wait=True)
+            if command == "estop":
+                conn.send(("estopped", backend.safe_stop()))
+            elif command == "close":
                 return
     except (EOFError, OSError):  # the socket: the performer died
         os._exit(0)
     finally:
         backend.close()
+
+
+def _obey(conn: Connection, ring: Ring | None, header: np.ndarray, tick: int,
+          wait: bool = False) -> str | None:
+    """Apply the goals the performer has sent, answering each change of the plan in the
+    header (refused without a ring: the loop has ended); returns "estop" or "close" if one
+    came (what follows it is read later). `wait`: block for the first message."""
+    while wait or conn.poll():
+        wait = False
+        command = conn.recv()
+        if command[0] != "goals":
+            return command[0]
+        guard, clear, writes = command[1:]
+        taken, starved = ring.apply(tick, guard, clear, writes) if ring else (False, 0)
+        header[STARVED] += starved
+        if guard is not None:
+            header[ACK_OK] = int(taken)
+            header[ACK] += 1
+    return None
 
 
 def _safe_stop(backend: Backend) -> str:
@@ -309,5 +387,4 @@ def main(argv: list[str]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the performer stops the arm first
     conn, fd = Connection(int(argv[0])), int(argv[1])
     size = os.fstat(fd).st_size
-    joints = (size // 8 - 3 - RING) // (RING + 1)
-    _run(conn, _Shared(mmap.mmap(fd, size), joints))
+    _run(conn, _Shared(mmap.mmap(fd, size), _Shared.joints(size)))

@@ -1,10 +1,11 @@
 """The performer: styler as the live motion runtime of a social robot.
 
 One control loop (styler.runtime.loop, a process of its own) owns the backend and sends one goal
-per tick from the *plan*: goal samples already styled, bridged and physics-checked, written
+per tick from the *plan*: goal samples already styled, bridged and physics-checked, sent
 ahead into the loop's ring. Every other call is thread-safe, plans in the caller's thread or the
 planner's, and only commits finished, checked samples to the plan, `lead` seconds ahead of the
-loop, so the loop never waits for a check.
+loop, so the loop never waits for a check. A commit the loop gets to first (this process held
+up for longer than the lead) is refused by the loop whole and made again further ahead.
 
     perform(gesture, emotion, intensity, when="queue" | "now" | "if_idle", blend=0.3)
     set_mood(emotion | None, intensity, ramp, restyle="next" | "now")
@@ -65,6 +66,10 @@ HORIZON = 0.6
 STOP_TIME = 0.5
 """s of a smooth stop's deceleration."""
 
+STOP_WITHIN = 2.0
+"""s ahead a stop may start at most, when the loop keeps getting to its splice first (a
+machine so loaded that the performer's thread waits longer than the lead, again and again)."""
+
 ENTRY_SPEED = 1.0
 """rad/s: the fastest joint of an entry bridge (calm; well below every servo's limit)."""
 
@@ -98,8 +103,9 @@ JOIN = 1.0
 PLANNER_WAKE = 0.02
 """s between the planner's looks at the plan when nothing asks it."""
 
-WINDOW = 200
-"""Ticks of the plan written ahead into the loop's ring (topped up as the loop goes)."""
+WINDOW = 500
+"""Ticks of the plan sent ahead to the loop's ring (topped up when half is left: a follower
+held up for 2.5 s would starve the loop); with the lead, within the ring's RING."""
 
 ESTOP_WAIT = 5.0
 """s an estop waits for the loop to confirm the safe state."""
@@ -161,6 +167,7 @@ class Performer:
         self.prepared_ahead = threading.Event()  # set when every pair has been
         self._requests = 0  # requests being planned (preparing ahead waits for them)
         self.replans = 0  # commits made again further ahead (planning outlasted the lead)
+        self.outrun = 0  # changes of the plan the loop refused (it had got to them first)
         self._servo_speed = self.limits.velocity_fraction * np.array(
             [s.no_load_speed for s in self.arm.servos])
         self._speed_limit = np.minimum(ENTRY_SPEED, self._servo_speed)
@@ -332,15 +339,16 @@ class Performer:
                     return
                 later = [s.performance for s in self._plan if s.start > seg.start
                          and s.performance is not None and not s.performance.ended]
-                self._cut(seg.start)
+                if not self._splice(seg.start, None):  # the loop got there first
+                    handle._stop_on_start = True
+                    return
                 self._pending.extendleft(reversed(later))
                 self._end(handle, "cancelled", "cancelled by the caller")
-                self._publish()
                 self._wake.set()
                 return
             playing = self._playing is handle
         if playing:
-            self._stop_motion(clear=False, reason="cancelled by the caller")
+            self._stop_motion("cancelled by the caller")
 
     def set_mood(self, emotion: str | None, intensity: float = 1.0, ramp: float = 1.0,
                  restyle: str = "next") -> Mood:
@@ -375,7 +383,7 @@ class Performer:
             while self._pending:
                 self._end(self._pending.popleft(), "cancelled", "stopped")
             self._idle_paused = True
-        self._stop_motion(clear=True, reason="stopped")
+        self._stop_motion("stopped")
 
     def estop(self) -> str:
         """The backend's safe state at once (hold or torque off); the performer ends."""
@@ -429,6 +437,7 @@ class Performer:
                 "fault": self._fault.message if self._fault else None,
                 "prepared_ahead": list(self.ahead),
                 "replans": self.replans,
+                "outrun": self.outrun,
                 "t": self.now,
             }
 
@@ -508,9 +517,9 @@ class Performer:
         return at_rest(last)
 
     def _cut(self, tick: int) -> None:
-        """Drop every committed sample from `tick` on. The loop's ring keeps them until the
-        next `_publish` overwrites them with what replaces them (a slot is never left empty
-        under the loop), then clears what is left."""
+        """Drop every committed sample from `tick` on (lock held); the loop's ring forgets
+        them with the next `_publish`. Segments are replaced, not changed, so that the plan
+        before the cut can be restored."""
         self._stale = max(self._stale, self._written)
         self._written = min(self._written, tick)
         kept: deque[Segment] = deque()
@@ -518,10 +527,23 @@ class Performer:
             if seg.end <= tick:
                 kept.append(seg)
             elif seg.start < tick:
-                seg.goals = seg.goals[: tick - seg.start]
-                seg.events = [(k, e) for k, e in seg.events if k < tick - seg.start]
-                kept.append(seg)
+                kept.append(replace(seg, goals=seg.goals[: tick - seg.start], events=[
+                    (k, e) for k, e in seg.events if k < tick - seg.start]))
         self._plan = kept
+
+    def _splice(self, tick: int, segment: Segment | None) -> bool:
+        """Replace the plan from `tick` on by `segment` (None: by nothing), lock held. The
+        loop takes the change only if it has not sent `tick` yet; if it has (this thread was
+        held up for longer than the lead), the plan stays as it was and this is False."""
+        before = self._plan, self._written, self._stale
+        self._cut(tick)
+        if segment is not None:
+            self._plan.append(segment)
+        if self._publish(guard=tick):
+            return True
+        self._plan, self._written, self._stale = before
+        self.outrun += 1
+        return False
 
     def _find_entry(self, state: np.ndarray, body: np.ndarray, blend: float
                     ) -> tuple[Trajectory | None, Report | None, str]:
@@ -701,31 +723,30 @@ class Performer:
                 self._refuse(handle, "infeasible", "its entry from the present motion is not "
                              "feasible", report)
                 return
+            late = max(1, self._tick - planned_at)
             if splice < self._tick + 1 or np.max(np.abs(self._splice_state(splice) - state)) \
                     > 1e-9:  # planning took longer than the lead, or the plan changed under us
-                return max(1, self._tick - planned_at)
-            self._pending.remove(handle)
-            for seg in self._plan:  # what the cut-in replaces
-                other = seg.performance
-                if cut_in and other is not None and other is not handle and seg.end > splice \
-                        and not other.ended:
-                    self._end(other, "cancelled", f"cut in by {handle.id}")
-            self._cut(splice)
-            handle.entry = len(entry_goals) / self.rate
-            if mood_name:
-                handle.emotion = f"mood:{mood_name}"
+                return late
             offset = len(entry_goals)
             restyled = handle.reason == "restyled"
-            if restyled:  # it plays on, re-styled: no second "started"
-                self._playing = handle
-            events = [] if restyled else [(0, {"event": "started"})]
-            handle.reason = ""
+            events = [] if restyled else [(0, {"event": "started"})]  # re-styled: plays on
             events += [(offset + round(m["t"] * self.rate),  # "t" of the event: when it passed
                         {"event": "marker", "name": m["name"], "at": m["t"]})
                        for m in handle.markers]
             events.append((offset + len(body) - 1, {"event": "done"}))
-            self._plan.append(Segment("gesture", splice, goals, handle, events))
-            self._publish()
+            replaced = [seg.performance for seg in self._plan if cut_in and seg.end > splice
+                        and seg.performance not in (None, handle) and not seg.performance.ended]
+            if not self._splice(splice, Segment("gesture", splice, goals, handle, events)):
+                return max(1, self._tick - planned_at)  # the loop got to the splice first
+            self._pending.remove(handle)
+            for other in replaced:
+                self._end(other, "cancelled", f"cut in by {handle.id}")
+            handle.entry = offset / self.rate
+            if mood_name:
+                handle.emotion = f"mood:{mood_name}"
+            if restyled:
+                self._playing = handle
+            handle.reason = ""
             self._heat = np.array([j.heat_end for j in report.joints])
             self._idle_paused = False
 
@@ -754,24 +775,31 @@ class Performer:
         self._emit("mood", handle, restyled=False, reason=f"the re-styled rest of {handle.id} "
                    f"could not be joined ({why}); it goes on as it was")
 
-    def _stop_motion(self, clear: bool, reason: str) -> None:
-        """Commit a smooth deceleration to a hold from LEAD ahead."""
+    def _stop_motion(self, reason: str) -> None:
+        """Commit a smooth deceleration to a hold from a lead ahead (twice as far ahead each
+        time the loop got to the splice first, up to STOP_WITHIN)."""
         with self._lock:
-            splice = self._tick + self.lead_ticks
-            state = self._splice_state(splice)
-            try:  # shorter where a joint heads for its edge, which it would run past
-                stop = smooth_stop(state, STOP_TIME, self.arm.lower, self.arm.upper, self.rate,
-                                   "stop")
-            except ValueError:  # even the shortest would: the goals are clamped at the wire
-                end = stopping_point(state, STOP_TIME, self.arm.lower, self.arm.upper)
-                stop = bridge(state, end, STOP_TIME, self.rate, "stop")
-            goals = self._samples(stop)
-            if self._playing is not None:
-                self._end(self._playing, "cancelled", reason)
-            self._cut(splice)
-            self._plan.append(Segment("stop", splice, goals, None,
-                                      [(len(goals) - 1, {"event": "stopped"})]))
-            self._publish()
+            lead = self.lead_ticks
+            while self._running and lead <= STOP_WITHIN * self.rate:
+                splice = self._tick + lead
+                state = self._splice_state(splice)
+                try:  # shorter where a joint heads for its edge, which it would run past
+                    stop = smooth_stop(state, STOP_TIME, self.arm.lower, self.arm.upper,
+                                       self.rate, "stop")
+                except ValueError:  # even the shortest would: goals are clamped at the wire
+                    end = stopping_point(state, STOP_TIME, self.arm.lower, self.arm.upper)
+                    stop = bridge(state, end, STOP_TIME, self.rate, "stop")
+                goals = self._samples(stop)
+                if self._splice(splice, Segment("stop", splice, goals, None,
+                                                [(len(goals) - 1, {"event": "stopped"})])):
+                    if self._playing is not None:
+                        self._end(self._playing, "cancelled", reason)
+                    return
+                lead *= 2
+            if self._running:
+                self._emit("fault", None, kind="planner", message="no stop could be committed "
+                           f"ahead of the control loop within {STOP_WITHIN:g} s; the motion "
+                           "goes on as planned")
 
     def _prepare_ahead(self, pairs: list[tuple[str, str]]) -> None:
         """Style, check and repair every gesture of the library with every emotion at
@@ -844,9 +872,8 @@ class Performer:
                 return
             if max((s.end for s in self._plan), default=0) > splice:
                 return
-            self._plan.append(Segment("idle", splice, goals))
-            self._publish()
-            self._heat = np.array([j.heat_end for j in report.joints])
+            if self._splice(splice, Segment("idle", splice, goals)):
+                self._heat = np.array([j.heat_end for j in report.joints])
 
     # ---- following the loop ---------------------------------------------------------------
 
@@ -893,19 +920,23 @@ class Performer:
             self.stopped.set()
         return last
 
-    def _publish(self) -> None:
-        """Write the plan into the loop's ring, up to WINDOW ticks ahead of it (lock held)."""
+    def _publish(self, guard: int | None = None) -> bool:
+        """Send the plan to the loop's ring, up to WINDOW ticks ahead of it (lock held). With
+        `guard`, a change of the plan from that tick on, which the loop takes only if it has
+        not sent that tick yet; False if it did not take it (nothing changed)."""
         now = self._tick
         first = max(self._written, now)
         end = min(now + WINDOW, max((s.end for s in self._plan), default=first))
-        for seg in self._plan:
-            a, b = max(seg.start, first), min(seg.end, end)
-            if a < b:
-                self._control.write(a, seg.goals[a - seg.start: b - seg.start])
+        writes = [(a, seg.goals[a - seg.start: b - seg.start]) for seg in self._plan
+                  if (a := max(seg.start, first)) < (b := min(seg.end, end))]
+        clear = (self._written, self._stale)
+        if guard is None and not writes and self._stale <= self._written:
+            return True
+        if not self._control.send_goals(writes, clear, guard):
+            return False
         self._written = max(self._written, end)
-        if self._stale > self._written:
-            self._control.clear(self._written, self._stale)
         self._stale = 0
+        return True
 
     def _due(self, tick: int) -> list:
         """The events due now that `tick` was sent (lock held): drops finished segments."""
@@ -943,7 +974,7 @@ class Performer:
         extra = {k: v for k, v in event.items() if k != "event"}
         self._emit(kind, handle, **extra)
         if kind == "started" and handle is not None and handle._stop_on_start:
-            self._stop_motion(clear=False, reason="cancelled by the caller")  # on its way in
+            self._stop_motion("cancelled by the caller")  # on its way in
 
     def _end(self, handle: Performance, state: str, reason: str = "", **extra: Any) -> None:
         if handle.finish(state, reason):
