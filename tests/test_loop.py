@@ -3,6 +3,7 @@ all, and its figures count ticks, not wall time."""
 
 from __future__ import annotations
 
+import threading
 import time
 from pathlib import Path
 
@@ -64,6 +65,8 @@ def stalling_loop(monkeypatch):
     loop = Loop(StallingBackend(J, stall_at=0.5, seconds=0.3), 100.0, np.full(J, -3.0),
                 np.full(J, 3.0))
     loop.start()
+    # its reports are read, as the performer reads them (else it blocks on its socket)
+    threading.Thread(target=lambda: [None for _ in iter(loop.recv, None)], daemon=True).start()
     yield loop
     loop.send("close")
     loop.join(5.0)
@@ -73,7 +76,7 @@ def test_an_overrun_skips_ticks_and_the_step_is_per_tick(stalling_loop):
     """The loop stays on time after a stall (ticks skipped), and its largest step is per tick
     elapsed: a ramp of 0.01 rad per tick reads 0.01, not the distance covered in the stall."""
     loop = stalling_loop
-    start = loop.next_tick + 10
+    start = loop.next_tick + 100  # a second ahead: on time however loaded the machine
     assert loop.send_goals([(start, ramp(200))])  # 0.5 rad, the stall, at its 50th tick
     while loop.next_tick < start + 150:  # a state: past the stall
         time.sleep(0.005)

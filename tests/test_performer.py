@@ -155,16 +155,19 @@ def quiet(tmp_path):
 
 
 def test_a_stop_the_loop_outran_is_made_again_further_ahead(quiet):
-    """A stop held up past its splice while a knock moves fast is refused by the loop (the
-    knock's goals go on untouched) and made again further ahead: the knock ends cancelled,
-    the arm stops, and no goal jumps (accepted late, its goals would have)."""
+    """A stop held up past its splice while knocks move fast is refused by the loop (the
+    knocks' goals go on untouched) and made again further ahead: the arm stops, every knock
+    has ended (the one committed behind the playing one too), and no goal jumps (accepted
+    late, its goals would have)."""
     events = quiet.subscribe()
-    knock = quiet.perform("knock", "angry")
-    next_event(events, "marker", knock.id)  # in the middle of the knocking, moving fast
+    knocks = [quiet.perform("knock", "angry") for _ in range(3)]
+    next_event(events, "marker", knocks[0].id)  # in the middle of the knocking, moving fast
     held = held_up(quiet, times=2)
     quiet.stop()
     next_event(events, "stopped")
-    assert len(held) == 2 and knock.state == "cancelled"
+    assert len(held) == 2
+    assert [k.state for k in knocks].count("cancelled") >= 2  # the last two at least
+    assert all(k.ended for k in knocks) and quiet.state()["queue"] == []
     assert within_speed(quiet)
 
 
@@ -172,7 +175,7 @@ def test_a_cut_in_the_loop_outran_is_planned_again(quiet):
     """A cut-in held up past its splice is refused and planned again further ahead: it
     plays, what it cut in on is cancelled, and no goal jumps."""
     events = quiet.subscribe()
-    wave = quiet.perform("wave", "happy")
+    wave = quiet.perform("wave", "sad")  # slow: still playing when the cut-in lands
     next_event(events, "started", wave.id)
     held = held_up(quiet)
     replans = quiet.replans
@@ -193,14 +196,30 @@ def test_a_committed_gesture_cancelled_too_late_to_drop_stops_as_it_starts(quiet
     while bow.entry is None:  # a state: committed, its goals in the plan
         assert not bow.ended
         time.sleep(0.005)
-    held = held_up(quiet)
     with quiet._lock:  # the plan cannot change while we look and cancel
         seg = next(s for s in quiet._plan if s.performance is bow)
         ahead = seg.start >= quiet._tick + quiet.lead_ticks  # else it stops as it starts
+        held = held_up(quiet) if ahead else []  # hold up its drop from the plan
         bow.cancel()
     assert bow.wait(WAIT) == "cancelled" and wave.state == "done"
     next_event(events, "stopped")
     assert len(held) == int(ahead)
+    assert within_speed(quiet)
+
+
+def test_cancelling_the_playing_gesture_lets_the_one_committed_behind_it_play(quiet):
+    """The bow committed behind a playing wave is not lost when the wave is cancelled (the
+    stop cuts it from the plan): it is queued again and plays."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave")
+    bow = quiet.perform("bow")
+    next_event(events, "started", wave.id)
+    while bow.entry is None:  # a state: committed behind the wave
+        assert not bow.ended
+        time.sleep(0.005)
+    wave.cancel()
+    assert wave.wait(WAIT) == "cancelled"
+    assert bow.wait(WAIT) == "done"
     assert within_speed(quiet)
 
 

@@ -24,6 +24,7 @@ import os
 import pickle
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import tempfile
@@ -44,8 +45,9 @@ from styler.runtime.backends import Backend, BackendFault
 RING = 1024
 """Goal slots in the ring (10 s at 100 Hz): how far ahead the performer may write."""
 
-ACK_TIMEOUT = 5.0
-"""s the performer waits for the loop to take or refuse a change of the plan."""
+ACK_TIMEOUT = 30.0
+"""s the performer waits for the loop to answer a change of the plan before it takes the loop
+for stuck (a fault: the loop answers within a tick of reading it)."""
 
 REALTIME_PRIORITY = 20
 """SCHED_FIFO priority the loop asks for (1-99; ros2_control's default is 50, for a whole
@@ -60,39 +62,44 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @dataclass
 class GoalStats:
-    """Figures of the goals the loop has sent: the largest step per joint (rad per tick, over
-    the ticks between two goals sent: an overrun skips ticks, the plan stays on time), goals
-    with a joint outside its range (the backends clamp them at the wire; a correct plan has
-    none), ticks sent, ticks skipped by overruns, and ticks starved (held because their goals
-    came after the loop had got there: a performer held up for seconds)."""
+    """Figures of the goals the loop has sent. `max_step`: the largest step per joint in rad
+    per tick elapsed (an overrun skips ticks and the plan stays on time, so this is the plan's
+    own speed); `max_sent_step`: per goal sent (what a servo saw after an overrun). Goals with
+    a joint outside its range (the backends clamp them at the wire; a correct plan has none),
+    ticks sent, ticks skipped by overruns, and ticks starved (held because their goals came
+    after the loop had got there: a performer held up for seconds)."""
 
     max_step: np.ndarray
+    max_sent_step: np.ndarray | None = None
     outside: int = 0
     ticks: int = 0
     skipped: int = 0
     starved: int = 0
 
 
-NEXT, OUTSIDE, TICKS, SKIPPED, STARVED, ACK_OK, ACK = range(7)
-"""The shared header's fields (int64): the next tick, the counts of GoalStats, and the last
-change of the plan the loop answered (its number, and whether it was taken)."""
+NEXT, OUTSIDE, TICKS, SKIPPED, STARVED, ENDED, ACK = range(7)
+"""The shared header's fields (int64): the next tick, the counts of GoalStats, whether the
+loop has stopped sending (a fault or an estop), and its answer to the last change of the plan
+(2 × the change's number + 1 if it was taken: one store, read whole)."""
 
 
 class _Shared:
-    """The memory both processes map: the header, then the largest steps."""
+    """The memory both processes map: the header, then the largest steps (per tick elapsed,
+    per goal sent)."""
 
     def __init__(self, buffer, joints: int):
         self.buffer = buffer
         self.header = np.frombuffer(buffer, np.int64, ACK + 1)
         self.max_step = np.frombuffer(buffer, np.float64, joints, (ACK + 1) * 8)
+        self.max_sent = np.frombuffer(buffer, np.float64, joints, (ACK + 1 + joints) * 8)
 
     @staticmethod
     def size(joints: int) -> int:
-        return (ACK + 1 + joints) * 8
+        return (ACK + 1 + 2 * joints) * 8
 
     @staticmethod
     def joints(size: int) -> int:
-        return size // 8 - (ACK + 1)
+        return (size // 8 - (ACK + 1)) // 2
 
 
 class Ring:
@@ -191,23 +198,42 @@ class Loop:
         this waits for the loop's answer and is True only if the loop took it (False too if
         the loop has gone)."""
         with self._send_lock:
-            change = 0
-            if guard is not None:
-                self._changes += 1
-                change = self._changes
-            try:
-                self._conn.send(("goals", guard, clear, writes))
-            except (OSError, AttributeError):
+            if not self._frame(("goals", guard, clear, writes)):
                 return False
+            if guard is not None:
+                self._changes += 1  # the loop numbers the changes it answers the same way
+            change = self._changes
         if guard is None:
             return True
         header = self._shared.header
         deadline = time.perf_counter() + ACK_TIMEOUT
-        while header[ACK] < change:
-            if time.perf_counter() > deadline or self._process.poll() is not None:
+        while (answer := int(header[ACK])) // 2 < change:
+            if self._process.poll() is not None:
                 return False
+            if time.perf_counter() > deadline:
+                raise BackendFault("loop", "the control loop did not answer a change of the "
+                                   f"plan within {ACK_TIMEOUT:g} s", "unknown")
             time.sleep(0.0005)
-        return bool(header[ACK_OK])
+        return bool(answer % 2)
+
+    @property
+    def ended(self) -> bool:
+        """Whether the loop has stopped sending goals (after a fault or an estop)."""
+        return bool(self._shared.header[ENDED])
+
+    def _frame(self, message: Any) -> bool:
+        """Send a message in one write, framed as `Connection.send` frames it (which writes a
+        long one's length and its bytes apart: the loop, seeing the length, would wait for the
+        bytes as long as this thread waits for the interpreter lock). False if the loop has
+        gone."""
+        payload = pickle.dumps(message, pickle.HIGHEST_PROTOCOL)
+        frame = memoryview(struct.pack("!i", len(payload)) + payload)
+        try:
+            while frame:
+                frame = frame[os.write(self._conn.fileno(), frame):]
+        except (OSError, AttributeError):
+            return False
+        return True
 
     def recv(self) -> tuple | None:
         """The loop's next report (blocking); None once the process has gone."""
@@ -218,12 +244,8 @@ class Loop:
 
     def send(self, *command: Any) -> bool:
         """A command to the loop ("estop" or "close"); False if it has gone."""
-        try:
-            with self._send_lock:
-                self._conn.send(command)
-            return True
-        except (OSError, AttributeError):
-            return False
+        with self._send_lock:
+            return self._frame(command)
 
     def exit_code(self, timeout: float = 1.0) -> int | None:
         """The process's exit status once it has ended (None if it still runs)."""
@@ -235,8 +257,9 @@ class Loop:
     def stats(self) -> GoalStats:
         """The goal stream's figures so far."""
         header = self._shared.header
-        return GoalStats(self._shared.max_step.copy(), int(header[OUTSIDE]), int(header[TICKS]),
-                         int(header[SKIPPED]), int(header[STARVED]))
+        return GoalStats(self._shared.max_step.copy(), self._shared.max_sent.copy(),
+                         int(header[OUTSIDE]), int(header[TICKS]), int(header[SKIPPED]),
+                         int(header[STARVED]))
 
     def join(self, timeout: float) -> None:
         """Wait for the process to end (it is killed after `timeout`)."""
@@ -262,7 +285,7 @@ def _run(conn: Connection, shared: _Shared) -> None:
         conn.send(("error", *_flat(e)))
         return
     conn.send(("opened", present, _realtime()))
-    header, max_step = shared.header, shared.max_step
+    header, max_step, max_sent = shared.header, shared.max_step, shared.max_sent
     ring = Ring(len(lower))
     last, last_tick = np.clip(present, lower, upper), -1
     dt = 1.0 / rate
@@ -275,7 +298,9 @@ def _run(conn: Connection, shared: _Shared) -> None:
             goal = ring.take(tick)
             if goal is None:
                 goal = last
-            np.maximum(max_step, np.abs(goal - last) / (tick - last_tick), out=max_step)
+            step = np.abs(goal - last)
+            np.maximum(max_sent, step, out=max_sent)
+            np.maximum(max_step, step / (tick - last_tick), out=max_step)
             header[OUTSIDE] += int(np.any((goal < lower - 1e-9) | (goal > upper + 1e-9)))
             header[TICKS] += 1
             last, last_tick = goal, tick
@@ -283,9 +308,11 @@ def _run(conn: Connection, shared: _Shared) -> None:
             try:
                 feedback = backend.send(goal, tick)
             except BackendFault as fault:
+                header[ENDED] = 1
                 conn.send(("fault", fault.kind, fault.message, fault.safe_state))
                 break
             except Exception as e:  # e.g. the log's disk is full: a fault, in a safe state
+                header[ENDED] = 1
                 conn.send(("fault", "loop", f"the control loop failed ({e}); "
                            f"{_safe_stop(backend)}", "unknown"))
                 break
@@ -303,6 +330,7 @@ def _run(conn: Connection, shared: _Shared) -> None:
                 os._exit(0)  # the performer died: leave the servos to their watchdog
             command = _obey(conn, ring, header, tick)
             if command == "estop":
+                header[ENDED] = 1
                 conn.send(("estopped", backend.safe_stop()))
                 break
             if command == "close":
@@ -334,8 +362,7 @@ def _obey(conn: Connection, ring: Ring | None, header: np.ndarray, tick: int,
         taken, starved = ring.apply(tick, guard, clear, writes) if ring else (False, 0)
         header[STARVED] += starved
         if guard is not None:
-            header[ACK_OK] = int(taken)
-            header[ACK] += 1
+            header[ACK] = (int(header[ACK]) // 2 + 1) * 2 + int(taken)
     return None
 
 

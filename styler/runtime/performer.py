@@ -179,6 +179,7 @@ class Performer:
         self._written = 0  # the plan is in the loop's ring up to this tick
         self._stale = 0  # the ring holds cut goals up to this tick (see `_cut`)
         self._estopped: queue.SimpleQueue = queue.SimpleQueue()
+        self._reports: queue.SimpleQueue = queue.SimpleQueue()  # the loop's, as read
         self.health: Feedback | None = None  # the backend's last servo health reading
         self._hold: np.ndarray | None = None  # goal held when the plan runs out
         self._playing: Performance | None = None
@@ -214,7 +215,8 @@ class Performer:
         self._pose = present
         self._running = True
         self._t0 = time.perf_counter()
-        jobs = [(self._follow, "performer-follow"), (self._planner, "performer-plan"),
+        jobs = [(self._read, "performer-read"), (self._follow, "performer-follow"),
+                (self._planner, "performer-plan"),
                 (self._dispatch, "performer-events")]
         if self.prepare_ahead:
             pairs = [(g, e) for e in self.library.emotion_names()
@@ -348,7 +350,7 @@ class Performer:
                 return
             playing = self._playing is handle
         if playing:
-            self._stop_motion("cancelled by the caller")
+            self._stop_motion("cancelled by the caller", requeue=True)
 
     def set_mood(self, emotion: str | None, intensity: float = 1.0, ramp: float = 1.0,
                  restyle: str = "next") -> Mood:
@@ -539,10 +541,17 @@ class Performer:
         self._cut(tick)
         if segment is not None:
             self._plan.append(segment)
-        if self._publish(guard=tick):
-            return True
+        try:
+            if self._publish(guard=tick):
+                return True
+        except BackendFault as fault:  # the loop did not answer: stuck, so a fault
+            self._plan, self._written, self._stale = before
+            self._control.send("estop")
+            self._on_fault(fault)
+            return False
         self._plan, self._written, self._stale = before
-        self.outrun += 1
+        if not self._control.ended:
+            self.outrun += 1
         return False
 
     def _find_entry(self, state: np.ndarray, body: np.ndarray, blend: float
@@ -737,6 +746,8 @@ class Performer:
             replaced = [seg.performance for seg in self._plan if cut_in and seg.end > splice
                         and seg.performance not in (None, handle) and not seg.performance.ended]
             if not self._splice(splice, Segment("gesture", splice, goals, handle, events)):
+                if self._control.ended:  # a fault or an estop: it ends the performances
+                    return None
                 return max(1, self._tick - planned_at)  # the loop got to the splice first
             self._pending.remove(handle)
             for other in replaced:
@@ -775,13 +786,18 @@ class Performer:
         self._emit("mood", handle, restyled=False, reason=f"the re-styled rest of {handle.id} "
                    f"could not be joined ({why}); it goes on as it was")
 
-    def _stop_motion(self, reason: str) -> None:
+    def _stop_motion(self, reason: str, requeue: bool = False) -> None:
         """Commit a smooth deceleration to a hold from a lead ahead (twice as far ahead each
-        time the loop got to the splice first, up to STOP_WITHIN)."""
+        time the loop got to the splice first, up to STOP_WITHIN). The playing performance
+        ends cancelled with `reason`; those committed behind it are queued again (`requeue`,
+        in order) or end cancelled too."""
         with self._lock:
             lead = self.lead_ticks
-            while self._running and lead <= STOP_WITHIN * self.rate:
+            while self._running and not self._control.ended and lead <= STOP_WITHIN * self.rate:
                 splice = self._tick + lead
+                behind = [s.performance for s in self._plan if s.end > splice and s.performance
+                          is not None and s.performance is not self._playing
+                          and not s.performance.ended]
                 state = self._splice_state(splice)
                 try:  # shorter where a joint heads for its edge, which it would run past
                     stop = smooth_stop(state, STOP_TIME, self.arm.lower, self.arm.upper,
@@ -792,11 +808,20 @@ class Performer:
                 goals = self._samples(stop)
                 if self._splice(splice, Segment("stop", splice, goals, None,
                                                 [(len(goals) - 1, {"event": "stopped"})])):
+                    for seg in self._plan:  # one cut on its way in: motion, no events now
+                        if any(seg.performance is h for h in behind):
+                            seg.performance, seg.events = None, []
                     if self._playing is not None:
                         self._end(self._playing, "cancelled", reason)
+                    if requeue:
+                        self._pending.extendleft(reversed(behind))
+                        self._wake.set()
+                    else:
+                        for handle in behind:
+                            self._end(handle, "cancelled", reason)
                     return
                 lead *= 2
-            if self._running:
+            if self._running and not self._control.ended:
                 self._emit("fault", None, kind="planner", message="no stop could be committed "
                            f"ahead of the control loop within {STOP_WITHIN:g} s; the motion "
                            "goes on as planned")
@@ -877,12 +902,19 @@ class Performer:
 
     # ---- following the loop ---------------------------------------------------------------
 
+    def _read(self) -> None:
+        """Read the loop's reports as they come, without the lock (a loop whose reports are
+        not read blocks on its socket and stops ticking); None once it has gone."""
+        while (report := self._control.recv()) is not None:
+            self._reports.put(report)
+        self._reports.put(None)
+
     def _follow(self) -> None:
         """Follow the loop's reports: each sent tick brings the measured pose, the events due
         and the plan's finished segments, and tops up the goals written ahead; then a fault,
         an estop's answer or the loop's end."""
         last: tuple[int, np.ndarray] | None = None
-        while (report := self._control.recv()) is not None:
+        while (report := self._reports.get()) is not None:
             try:
                 last = self._on_report(report, last)
             except Exception as e:  # a bug must not stop the ring's top-ups silently
@@ -974,7 +1006,7 @@ class Performer:
         extra = {k: v for k, v in event.items() if k != "event"}
         self._emit(kind, handle, **extra)
         if kind == "started" and handle is not None and handle._stop_on_start:
-            self._stop_motion("cancelled by the caller")  # on its way in
+            self._stop_motion("cancelled by the caller", requeue=True)  # on its way in
 
     def _end(self, handle: Performance, state: str, reason: str = "", **extra: Any) -> None:
         if handle.finish(state, reason):
