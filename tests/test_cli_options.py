@@ -216,20 +216,33 @@ def fake_matrix(*, workers, progress):
     return cells
 
 
+def read_all(master: int) -> str:
+    """Everything written to a terminal whose other end has closed (it may come in several
+    reads; the end is EIO, a hang guard of 10 s without data aside)."""
+    chunks = []
+    while select.select([master], [], [], 10)[0]:
+        try:
+            chunk = os.read(master, 65536)
+        except OSError:  # EIO: all read, the other end closed
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    return b"".join(chunks).decode()
+
+
 def test_matrix_progress_on_a_terminal_of_unknown_size_and_not_in_a_pipe(monkeypatch, capsys):
     monkeypatch.setattr(feasibility, "matrix", fake_matrix)
     code, out, err = run(["matrix"], capsys)  # stderr captured: not a terminal
     assert code == 0 and err == "" and out.startswith("# The library's feasibility matrix")
     master, slave = os.openpty()  # a terminal whose size nobody set (0 × 0)
     try:
-        with os.fdopen(os.dup(slave), "w") as tty:
+        with os.fdopen(slave, "w") as tty:
             monkeypatch.setattr(sys, "stderr", tty)
             code, out, _ = run(["matrix"], capsys)
-        ready, _, _ = select.select([master], [], [], 10)
-        shown = os.read(master, 65536).decode() if ready else ""
+        shown = read_all(master)
     finally:
         os.close(master)
-        os.close(slave)
     assert code == 0 and "# The library's feasibility matrix" in out
     assert "checking: 0 cells" in shown  # tqdm draws nothing on a terminal of 0 rows
     assert shown.endswith("\r") and "checking" not in out  # cleared; stdout clean

@@ -3,7 +3,10 @@
 The first line of stdout is the pty's path: open it with dynamixel-sdk like a U2D2. Replies
 go out when they would have fully arrived on a real bus: after the instruction's own wire
 time, the Return Delay Time and the reply's wire time at the emulated baud (10 bits a byte),
-plus any `delay=` fault. With `--log`, one JSON line per received packet.
+plus any `delay=` fault. With `--log`, one JSON line per received packet. It asks for
+real-time scheduling as the control loop does: servos never wait for a busy host, and an
+emulator starved by other processes would answer late (without the permission it runs at
+normal priority).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from hw import protocol as p
 from hw.config import load_config
 from hw.fake.bus import FakeBus, describe
 from hw.fake.faults import parse_faults
+from hw.realtime import ask_realtime
 from styler.errors import InputError
 
 BITS_PER_BYTE = 10
@@ -183,6 +187,7 @@ def main(argv: list[str] | None = None) -> int:
 
     previous = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        ask_realtime()  # before the path: once it is printed, the emulator keeps time
         print(server.path, flush=True)
         server.serve()
     finally:

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from hw.bus import BusError
+from hw.realtime import ask_realtime
 from hw.stream import wait_until
 from styler.errors import InputError
 from styler.runtime.backends import Backend, BackendFault
@@ -48,10 +49,6 @@ RING = 1024
 ACK_TIMEOUT = 30.0
 """s the performer waits for the loop to answer a change of the plan before it takes the loop
 for stuck (a fault: the loop answers within a tick of reading it)."""
-
-REALTIME_PRIORITY = 20
-"""SCHED_FIFO priority the loop asks for (1-99; ros2_control's default is 50, for a whole
-controller manager): above every normal process, below the kernel's own threads."""
 
 START_TIMEOUT = 120.0
 """s the loop's process may take to start and open its backend (a loaded machine, a slow bus)."""
@@ -284,7 +281,7 @@ def _run(conn: Connection, shared: _Shared) -> None:
     except BaseException as e:  # reported to the performer, which raises it
         conn.send(("error", *_flat(e)))
         return
-    conn.send(("opened", present, _realtime()))
+    conn.send(("opened", present, ask_realtime()))
     header, max_step, max_sent = shared.header, shared.max_step, shared.max_sent
     ring = Ring(len(lower))
     last, last_tick = np.clip(present, lower, upper), -1
@@ -372,18 +369,6 @@ def _safe_stop(backend: Backend) -> str:
         return backend.safe_stop()
     except Exception as e:
         return f"safe state unknown ({e})"
-
-
-def _realtime() -> str:
-    """Ask for real-time scheduling (the loop then waits for no normal process); says what it
-    got. Without the permission (root, CAP_SYS_NICE or an rtprio limit) it runs as any
-    process does, and ticks may come late when the machine is busy."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(REALTIME_PRIORITY))
-    except (AttributeError, OSError) as e:  # not Linux, or not permitted
-        why = "not permitted" if isinstance(e, PermissionError) else "not available here"
-        return f"normal priority (real-time scheduling {why}: see the README)"
-    return f"real-time priority (SCHED_FIFO {REALTIME_PRIORITY})"
 
 
 def _flat(e: BaseException) -> tuple:
