@@ -305,3 +305,17 @@ def test_a_lost_control_loop_is_a_fault_and_nothing_more_is_accepted(performer):
     assert wave.wait(WAIT) == "failed"
     with pytest.raises(InputError, match="control loop"):
         performer.perform("knock")
+
+
+def test_motions_styled_by_a_ramping_mood_are_kept_within_a_bound():
+    """A ramping mood names a new blend every few hundredths of a second; what is kept of the
+    gestures and breaths it styles stays bounded (the newest kept) over a day's session."""
+    from styler.runtime.performer import MOOD_CACHE
+
+    performer = Performer(SimBackend(), prepare_ahead=False)  # not started: no loop needed
+    for k in range(3 * MOOD_CACHE):
+        kind = "breath" if k % 2 else "wave"
+        performer._remember((kind, f"sad@{k / (3 * MOOD_CACHE):.3g}", 1.0), object())
+    keys = list(performer._mood_cache)
+    assert len(keys) == MOOD_CACHE
+    assert keys[-1] == ("breath", f"sad@{(3 * MOOD_CACHE - 1) / (3 * MOOD_CACHE):.3g}", 1.0)

@@ -107,6 +107,9 @@ WINDOW = 500
 """Ticks of the plan sent ahead to the loop's ring (topped up when half is left: a follower
 held up for 2.5 s would starve the loop); with the lead, within the ring's RING."""
 
+MOOD_CACHE = 64
+"""Motions styled by a mood (gestures and breaths) kept for the next request."""
+
 ESTOP_WAIT = 5.0
 """s an estop waits for the loop to confirm the safe state."""
 
@@ -468,11 +471,16 @@ class Performer:
         if cached is None:
             cached = prepare(self.library.gesture(handle.gesture), blend, handle.intensity,
                              fix=True, limits=self.limits, arm=self.arm)
-            with self._cache_lock:
-                self._mood_cache[key] = cached
-                if len(self._mood_cache) > 64:
-                    self._mood_cache.pop(next(iter(self._mood_cache)))
+            self._remember(key, cached)
         return cached, name
+
+    def _remember(self, key: tuple, prepared: Prepared) -> None:
+        """Keep a mood-styled motion (a ramping mood names a new blend every few hundredths
+        of a second: the oldest go beyond MOOD_CACHE)."""
+        with self._cache_lock:
+            self._mood_cache[key] = prepared
+            while len(self._mood_cache) > MOOD_CACHE:
+                self._mood_cache.pop(next(iter(self._mood_cache)))
 
     def _accept(self, handle: Performance, prepared: Prepared) -> bool:
         """Fill in duration and markers, or refuse an infeasible gesture."""
@@ -877,7 +885,7 @@ class Performer:
         if prepared is None:
             prepared = prepare(breath(self.arm, self.rate), blend, 1.0, fix=True,
                                limits=self.limits, arm=self.arm)
-            self._mood_cache[key] = prepared
+            self._remember(key, prepared)
         if prepared.playable is None:
             return
         body = self._samples(prepared.playable)
