@@ -71,6 +71,7 @@ def main() -> None:
     memory: list[tuple[float, float]] = []
     requests = Counter()
     refusals: Counter = Counter()
+    infeasible: list[dict] = []  # the first infeasible refusals, with their violations
     started: list[str] = []
     asked: dict[str, dict] = {}  # id -> the request's body
     stack = contextlib.ExitStack()  # the event socket, closed however it ends
@@ -91,6 +92,10 @@ def main() -> None:
                     states[event["event"]] += 1
                 if event["event"] == "refused":
                     refusals[refusal_kind(event.get("reason", ""))] += 1
+                    if event.get("refusal") == "infeasible" and len(infeasible) < 3:
+                        doc = get(f"{url}/performances/{event['id']}")
+                        infeasible.append({"asked": asked.get(event["id"]),
+                                           "violations": doc.get("violations", [])[:2]})
                 if event["event"] == "started":
                     started.append(event["id"])
                 if event["event"] == "fault":
@@ -154,6 +159,8 @@ def main() -> None:
     print(f"soak: {args.minutes:g} min, requests {dict(requests)}, performances ended "
           f"{dict(states)}")
     print(f"refusals by reason: {dict(refusals)}")
+    for refusal in infeasible:
+        print(f"  infeasible: {refusal}")
     print(f"faults: {len(faults)} {faults[:1]}")
     print(f"goals: {len(goals)} ticks, {outside} values outside the joint limits, {jumps} "
           f"per-tick steps faster than no-load speed (largest step {worst:.2f} of it)")

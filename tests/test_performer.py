@@ -254,8 +254,9 @@ def test_unknown_names_and_bad_options_queue_nothing(performer):
 
 def test_a_session_that_used_up_the_heat_budget_is_refused():
     """Heat carries over the session: servos whose estimate is past their rating (after a long
-    strenuous session) refuse the next gesture, while the same gesture from a cool arm plays;
-    and a gesture lighter than the rating cools servos that were at it."""
+    strenuous session) refuse the next gesture, while the same gesture from a cool arm plays,
+    and so it does once the arm has held still long enough to cool; and a gesture lighter
+    than the rating cools servos that were at it."""
     with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
         cool = performer.perform("wave", "angry")
         assert cool.wait(WAIT) == "done"
@@ -263,6 +264,10 @@ def test_a_session_that_used_up_the_heat_budget_is_refused():
         hot = performer.perform("wave", "angry")
         assert hot.wait(WAIT) == "refused"
         assert hot.refusal == "infeasible" and "heat" in {v["kind"] for v in hot.violations}
+        # the same estimate five minutes of holding still ago: the servos have cooled since
+        performer._heat_tick = performer._tick - round(300 * performer.rate)
+        rested = performer.perform("wave", "angry")
+        assert rested.wait(WAIT) == "done"
         performer._heat = np.full(len(performer._heat), 0.99)
         light = performer.perform("bow", "proud")  # every joint below 0.7 of its rating
         assert light.wait(WAIT) == "done"

@@ -199,6 +199,7 @@ class Performer:
         # per-joint heat (styler.physics.heat) the next check starts from: the arm has rested
         # unpowered, so cold; then the end of each committed segment (an interim estimate)
         self._heat = np.zeros(len(JOINTS))
+        self._heat_tick = 0  # the plan tick self._heat is for
         self._t0 = 0.0
         self._threads: list[threading.Thread] = []
         self._planning = LEAD  # s, recent planning time of a commit (moving average)
@@ -562,7 +563,7 @@ class Performer:
             self.outrun += 1
         return False
 
-    def _find_entry(self, state: np.ndarray, body: np.ndarray, blend: float
+    def _find_entry(self, state: np.ndarray, body: np.ndarray, blend: float, warm: np.ndarray
                     ) -> tuple[Trajectory | None, Report | None, str]:
         """A checked entry from `state` into the body: the first feasible of ENTRY_TRIES
         rounds, each ENTRY_GROWTH longer (a bridge's speed limit does not bound its torques).
@@ -586,7 +587,7 @@ class Performer:
                         q > self.arm.upper + RANGE_SLACK):
                     why = "every bridge from here leaves the joint ranges"
                     continue
-                entry, report = candidate, self._checked(candidate, body)
+                entry, report = candidate, self._checked(candidate, body, warm)
                 if report.feasible or not any(v.time <= entry.duration
                                               for v in report.violations):
                     return entry, report, ""
@@ -627,35 +628,49 @@ class Performer:
         t = np.minimum(np.arange(n) / self.rate, motion.duration)
         return motion.at(motion.times[0] + t)
 
-    def _checked(self, entry: Trajectory, body: np.ndarray) -> Report:
+    def _checked(self, entry: Trajectory, body: np.ndarray, warm: np.ndarray) -> Report:
         """The physics check of a segment as it will be streamed: the entry and the first JOIN
         s of the body checked in full (simulated servos included); the rest of the body was
         checked when it was prepared, as streamed, so only its heat is new: that goes on from
         the join's end over the body's own torques (a heat violation if it would exceed the
-        rating), and the report's heat and heat_end are the whole segment's."""
+        rating), and the report's heat and heat_end are the whole segment's. `warm`: the heat
+        at its start (`_heat_at`)."""
         lead_in = self._samples(entry)[:-1]
         goals = np.vstack([lead_in, body])
         times = np.arange(len(goals)) / self.rate
         limits = replace(self.limits, margin=0.0)
         n = min(len(goals), len(lead_in) + 1 + round(JOIN * self.rate))
         join = check(Trajectory(times[:n], goals[:n]), self.arm,
-                     limits=replace(limits, heat_after="none"), heat_start=self._heat)
+                     limits=replace(limits, heat_after="none"), heat_start=warm)
         if not join.feasible or n == len(goals):
             return join
         t, tau = self._torque(body)
         after = t >= (n - 1 - len(lead_in)) / self.rate - 1e-9  # from the join's last sample
         t = t[after] + len(lead_in) / self.rate
         continuous = np.array([servo.continuous_torque for servo in self.arm.servos])
-        warm = heat.heat(t, tau[after], continuous, [j.heat_end for j in join.joints])
-        peak = np.maximum(warm.max(axis=0), [j.heat for j in join.joints])
+        hot = heat.heat(t, tau[after], continuous, [j.heat_end for j in join.joints])
+        peak = np.maximum(hot.max(axis=0), [j.heat for j in join.joints])
         report = replace(join, duration=float(times[-1]), joints=tuple(
             replace(j, heat=float(h), heat_end=float(e))
-            for j, h, e in zip(join.joints, peak, warm[-1], strict=True)))
-        over = [Violation("heat", name, float(t[np.argmax(warm[:, k])]),
+            for j, h, e in zip(join.joints, peak, hot[-1], strict=True)))
+        over = [Violation("heat", name, float(t[np.argmax(hot[:, k])]),
                           float(continuous[k] * np.sqrt(peak[k])), float(continuous[k]),
-                          0.0, 1, float(t[np.argmax(warm[:, k])]))
+                          0.0, 1, float(t[np.argmax(hot[:, k])]))
                 for k, name in enumerate(JOINTS) if peak[k] > 1.0]
         return replace(report, feasible=False, violations=tuple(over)) if over else report
+
+    def _heat_at(self, tick: int, pose: np.ndarray) -> np.ndarray:
+        """The heat estimate at plan tick `tick` (lock held): the last committed segment's at
+        its end, then, over the hold after it (the plan ran out, or stopped), relaxing toward
+        holding `pose` (servos cool while the arm rests: a hot arm is not refused for ever)."""
+        held = (tick - self._heat_tick) / self.rate
+        if held <= 0:
+            return self._heat
+        still = Trajectory(np.array([0.0, 1.0]), np.vstack([pose, pose]))
+        torque = required_torque(still, self.arm, self.limits)[1][0]
+        continuous = np.array([servo.continuous_torque for servo in self.arm.servos])
+        return heat.heat(np.array([0.0, held]), np.vstack([torque, torque]), continuous,
+                         self._heat)[-1]
 
     def _torque(self, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Check times (s from the body's start) and required torques of a body's goals, as
@@ -701,6 +716,7 @@ class Performer:
                                   default=0)
                 splice = max(splice, gesture_end)
             state = self._splice_state(splice)
+            warm = self._heat_at(splice, state[0])
         prepared, mood_name = self._styled(handle, self.now + HORIZON)
         with self._lock:
             if handle not in self._pending:
@@ -717,7 +733,7 @@ class Performer:
             blend_time = max(blend_time, RESTYLE_BLEND)
             skip = round(handle._progress * len(body) + blend_time * self.rate)
             body = body[min(len(body) - 2, skip):]
-        entry, report, why = self._find_entry(state, body, blend_time)
+        entry, report, why = self._find_entry(state, body, blend_time, warm)
         if (entry is None or not report.feasible) and cut_in and handle.reason != "restyled" \
                 and lead < LEAVE_WITHIN * self.rate:
             return lead  # no way out of the present motion here: a few ticks later
@@ -767,6 +783,7 @@ class Performer:
                 self._playing = handle
             handle.reason = ""
             self._heat = np.array([j.heat_end for j in report.joints])
+            self._heat_tick = splice + len(goals)
             self._idle_paused = False
 
     def _restyle(self, handle: Performance) -> None:
@@ -895,8 +912,9 @@ class Performer:
             splice = max(self._tick + self.lead_ticks,
                          max((s.end for s in self._plan), default=0))
             state = self._splice_state(splice)
+            warm = self._heat_at(splice, state[0])
         entry = self._entry(state, body, 0.5)
-        report = self._checked(entry, body)
+        report = self._checked(entry, body, warm)
         if not report.feasible:
             return
         goals = np.vstack([self._samples(entry)[:-1], body])
@@ -907,6 +925,7 @@ class Performer:
                 return
             if self._splice(splice, Segment("idle", splice, goals)):
                 self._heat = np.array([j.heat_end for j in report.joints])
+                self._heat_tick = splice + len(goals)
 
     # ---- following the loop ---------------------------------------------------------------
 
