@@ -174,6 +174,7 @@ class Performer:
         self._servo_speed = self.limits.velocity_fraction * np.array(
             [s.no_load_speed for s in self.arm.servos])
         self._speed_limit = np.minimum(ENTRY_SPEED, self._servo_speed)
+        self._continuous = np.array([s.continuous_torque for s in self.arm.servos])
         self._lock = threading.RLock()
         self._plan: deque[Segment] = deque()
         self._pending: deque[Performance] = deque()
@@ -550,16 +551,17 @@ class Performer:
         self._cut(tick)
         if segment is not None:
             self._plan.append(segment)
+        fault = None
         try:
             if self._publish(guard=tick):
                 return True
-        except BackendFault as fault:  # the loop did not answer: stuck, so a fault
-            self._plan, self._written, self._stale = before
+        except BackendFault as e:  # the loop did not answer: stuck, so a fault
+            fault = e
+        self._plan, self._written, self._stale = before
+        if fault is not None:
             self._control.send("estop")
             self._on_fault(fault)
-            return False
-        self._plan, self._written, self._stale = before
-        if not self._control.ended:
+        elif not self._control.ended:
             self.outrun += 1
         return False
 
@@ -647,7 +649,7 @@ class Performer:
         t, tau = self._torque(body)
         after = t >= (n - 1 - len(lead_in)) / self.rate - 1e-9  # from the join's last sample
         t = t[after] + len(lead_in) / self.rate
-        continuous = np.array([servo.continuous_torque for servo in self.arm.servos])
+        continuous = self._continuous
         hot = heat.heat(t, tau[after], continuous, [j.heat_end for j in join.joints])
         peak = np.maximum(hot.max(axis=0), [j.heat for j in join.joints])
         report = replace(join, duration=float(times[-1]), joints=tuple(
@@ -668,9 +670,13 @@ class Performer:
             return self._heat
         still = Trajectory(np.array([0.0, 1.0]), np.vstack([pose, pose]))
         torque = required_torque(still, self.arm, self.limits)[1][0]
-        continuous = np.array([servo.continuous_torque for servo in self.arm.servos])
-        return heat.heat(np.array([0.0, held]), np.vstack([torque, torque]), continuous,
+        return heat.heat(np.array([0.0, held]), np.vstack([torque, torque]), self._continuous,
                          self._heat)[-1]
+
+    def _heated(self, report: Report, end: int) -> None:
+        """A committed segment's heat at its end tick becomes the estimate (lock held)."""
+        self._heat = np.array([j.heat_end for j in report.joints])
+        self._heat_tick = end
 
     def _torque(self, body: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Check times (s from the body's start) and required torques of a body's goals, as
@@ -782,8 +788,7 @@ class Performer:
             if restyled:
                 self._playing = handle
             handle.reason = ""
-            self._heat = np.array([j.heat_end for j in report.joints])
-            self._heat_tick = splice + len(goals)
+            self._heated(report, splice + len(goals))
             self._idle_paused = False
 
     def _restyle(self, handle: Performance) -> None:
@@ -833,23 +838,28 @@ class Performer:
                 goals = self._samples(stop)
                 if self._splice(splice, Segment("stop", splice, goals, None,
                                                 [(len(goals) - 1, {"event": "stopped"})])):
-                    for seg in self._plan:  # one cut on its way in: motion, no events now
-                        if any(seg.performance is h for h in behind):
-                            seg.performance, seg.events = None, []
-                    if self._playing is not None:
-                        self._end(self._playing, "cancelled", reason)
-                    if requeue:
-                        self._pending.extendleft(reversed(behind))
-                        self._wake.set()
-                    else:
-                        for handle in behind:
-                            self._end(handle, "cancelled", reason)
+                    self._end_stopped(behind, reason, requeue)
                     return
                 lead *= 2
             if self._running and not self._control.ended:
                 self._emit("fault", None, kind="planner", message="no stop could be committed "
                            f"ahead of the control loop within {STOP_WITHIN:g} s; the motion "
                            "goes on as planned")
+
+    def _end_stopped(self, behind: list[Performance], reason: str, requeue: bool) -> None:
+        """After a stop was committed (lock held): the playing performance ends cancelled,
+        those that were committed behind it are queued again or end cancelled too."""
+        for seg in self._plan:  # one cut on its way in: motion, no events now
+            if any(seg.performance is h for h in behind):
+                seg.performance, seg.events = None, []
+        if self._playing is not None:
+            self._end(self._playing, "cancelled", reason)
+        if requeue:
+            self._pending.extendleft(reversed(behind))
+            self._wake.set()
+        else:
+            for handle in behind:
+                self._end(handle, "cancelled", reason)
 
     def _prepare_ahead(self, pairs: list[tuple[str, str]]) -> None:
         """Style, check and repair every gesture of the library with every emotion at
@@ -924,8 +934,7 @@ class Performer:
             if max((s.end for s in self._plan), default=0) > splice:
                 return
             if self._splice(splice, Segment("idle", splice, goals)):
-                self._heat = np.array([j.heat_end for j in report.joints])
-                self._heat_tick = splice + len(goals)
+                self._heated(report, splice + len(goals))
 
     # ---- following the loop ---------------------------------------------------------------
 
