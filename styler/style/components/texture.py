@@ -47,9 +47,20 @@ def fine_gains(k: int) -> np.ndarray:
     return fine
 
 
+def velocity(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Joint velocity at every frame (frames, joints), as np.gradient along time (central
+    differences inside, one-sided at the ends), in fewer passes."""
+    h = np.diff(times)[:, None]
+    chords = np.diff(positions, axis=0) / h
+    v = np.empty_like(chords, shape=positions.shape)
+    v[1:-1] = (h[1:] * chords[:-1] + h[:-1] * chords[1:]) / (h[:-1] + h[1:])
+    v[0], v[-1] = chords[0], chords[-1]
+    return v
+
+
 def mean_speed(times: np.ndarray, positions: np.ndarray) -> float:
     """Mean absolute joint speed over time and joints, rad/s."""
-    return float(np.mean(np.abs(np.gradient(positions, times, axis=0))))
+    return float(np.mean(np.abs(velocity(times, positions))))
 
 
 def lowpass(positions: np.ndarray, sigma: float) -> np.ndarray:
@@ -61,13 +72,15 @@ def lowpass(positions: np.ndarray, sigma: float) -> np.ndarray:
     x = np.arange(-radius, radius + 1)
     kernel = np.exp(-0.5 * (x / sigma) ** 2)
     kernel /= kernel.sum()
-    padded = np.concatenate([np.repeat(positions[:1], radius, axis=0), positions,
-                             np.repeat(positions[-1:], radius, axis=0)])  # edges held
-    n = len(padded) + len(kernel) - 1
-    size = 1 << (n - 1).bit_length()
-    full = fft.irfft(fft.rfft(padded, size, axis=0) * fft.rfft(kernel, size)[:, None], size,
-                     axis=0)
-    return full[2 * radius : 2 * radius + len(positions)]
+    n = len(positions)
+    padded = np.empty((positions.shape[1], n + 2 * radius))  # a row per joint: FFTs run along rows
+    padded[:, :radius], padded[:, radius + n :] = positions[:1].T, positions[-1:].T  # edges held
+    padded[:, radius : radius + n] = positions.T
+    # a circular convolution as long as the padded rows is exact on the frames kept: what wraps
+    # round lands only on the padding
+    size = fft.next_fast_len(padded.shape[1], real=True)
+    full = fft.irfft(fft.rfft(padded, size) * fft.rfft(kernel, size), size)
+    return full[:, 2 * radius : 2 * radius + n].T
 
 
 def velocities_at(arrays: Sequence[np.ndarray], times: np.ndarray,
@@ -84,25 +97,28 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
             sigma: float) -> tuple[np.ndarray, float]:
     """Positions whose mean joint speed is as close to `target` (rad/s) as a detail gain allows,
     and that gain; `sigma` (s) is the low-pass width separating detail from the motion."""
-    step = float(np.median(np.diff(times)))
     if sigma <= 0 or len(times) < 5:
         return positions, 1.0
-    low = lowpass(positions, sigma / step)
+    span = times[-1] - times[0]
+    low = lowpass(positions, sigma * (len(times) - 1) / span)  # sigma in mean frame steps
     detail = positions - low
-    u = ((times - times[0]) / (times[-1] - times[0]))[:, None]
-    ends = detail[0] * (1 - u) + detail[-1] * u  # no detail at the ends: they stay put
-    low, detail = low + ends, detail - ends
+    ends = detail[0] + (detail[-1] - detail[0]) * ((times - times[0]) / span)[:, None]
+    low += ends  # no detail at the ends: they stay put
+    detail -= ends
+    v = velocity(times, positions)
+    exact = float(np.abs(v).mean())
     stride = max(1, len(times) // SEARCH_FRAMES)  # the gain search on every stride-th frame
     idx = np.arange(1, len(times) - 1, stride)
-    v_low, v_detail = (v.ravel() for v in velocities_at((low, detail), times, idx))
-    estimate = float(np.abs(v_low + v_detail).mean())  # the sampled mean speed at gain 1
-    exact = mean_speed(times, positions)
+    v_low = velocities_at((low,), times, idx)[0]
+    v_detail = (v[idx] - v_low).ravel()  # velocity is linear: detail's = positions' - low's
+    v_low = v_low.ravel()
+    estimate = float(np.abs(v[idx]).mean())  # the sampled mean speed at gain 1
     if exact > 0:
         target = target * estimate / exact  # in the sampled estimate's own units
 
     def best(gains: np.ndarray) -> int:
-        speeds = gains[:, None] * v_detail[None]
-        speeds += v_low[None]
+        speeds = np.multiply.outer(gains, v_detail)
+        speeds += v_low
         speeds = np.abs(speeds, out=speeds).mean(axis=1)
         miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
         return int(np.argmin(miss))
