@@ -50,9 +50,15 @@ def fine_gains(k: int) -> np.ndarray:
 def velocity(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """Joint velocity at every frame (frames, joints), as np.gradient along time (central
     differences inside, one-sided at the ends), in fewer passes."""
-    h = np.diff(times)[:, None]
+    h = np.diff(times)
+    step = (times[-1] - times[0]) / (len(times) - 1)
+    v = np.empty_like(positions, dtype=float)
+    if np.all(np.abs(h - step) <= 1e-9 * step):  # evenly spaced (to rounding): a cheaper form
+        v[1:-1] = (positions[2:] - positions[:-2]) / (2 * step)
+        v[0], v[-1] = (positions[1] - positions[0]) / h[0], (positions[-1] - positions[-2]) / h[-1]
+        return v
+    h = h[:, None]
     chords = np.diff(positions, axis=0) / h
-    v = np.empty_like(chords, shape=positions.shape)
     v[1:-1] = (h[1:] * chords[:-1] + h[:-1] * chords[1:]) / (h[:-1] + h[1:])
     v[0], v[-1] = chords[0], chords[-1]
     return v
@@ -102,7 +108,8 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     span = times[-1] - times[0]
     low = lowpass(positions, sigma * (len(times) - 1) / span)  # sigma in mean frame steps
     detail = positions - low
-    ends = detail[0] + (detail[-1] - detail[0]) * ((times - times[0]) / span)[:, None]
+    ends = np.multiply.outer((times - times[0]) / span, detail[-1] - detail[0])
+    ends += detail[0]
     low += ends  # no detail at the ends: they stay put
     detail -= ends
     v = velocity(times, positions)
@@ -116,8 +123,10 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     if exact > 0:
         target = target * estimate / exact  # in the sampled estimate's own units
 
+    buffer = np.empty((COARSE, len(v_detail)))  # one for both searches (a large allocation)
+
     def best(gains: np.ndarray) -> int:
-        speeds = np.multiply.outer(gains, v_detail)
+        speeds = np.multiply.outer(gains, v_detail, out=buffer)
         speeds += v_low
         speeds = np.abs(speeds, out=speeds).mean(axis=1)
         miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
