@@ -36,13 +36,13 @@ def best(fn, repeat: int = 5) -> float:
     return min(times)
 
 
-def median(fn, repeat: int = 200) -> float:
-    """Median wall time of `repeat` calls, seconds."""
+def median(fn, repeat: int = 200, clock=time.perf_counter) -> float:
+    """Median time of `repeat` calls by `clock` (wall time by default), seconds."""
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times))
 
 
@@ -81,6 +81,7 @@ def main() -> None:
     t_warm = median(lambda: style(g, transform, arm=arm))
     t_cold = median(cold(lambda: style(g, transform, arm=arm)), 100)
     t_best = best(lambda: style(g, transform, arm=arm), 50)
+    t_cpu = median(lambda: style(g, transform, arm=arm), clock=time.thread_time)
     fps = len(g) / t_warm
     print(f"synthetic 10 s, 100 Hz gesture ({len(g)} frames); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
@@ -88,6 +89,8 @@ def main() -> None:
     print(f"  learn (ten pairs, pooled):  {t_learn_10 * 1e3:8.2f} ms  (aim <= 2000 ms)")
     print(f"  apply, median warm:         {t_warm * 1e3:8.2f} ms  (aim <= 2 ms; best "
           f"{t_best * 1e3:.2f} ms)")
+    print(f"  apply, median CPU time:     {t_cpu * 1e3:8.2f} ms  (the thread's own time: without "
+          "the waits of a shared machine)")
     print(f"  apply, median cold:         {t_cold * 1e3:8.2f} ms")
     print(f"  frames styled per second:   {fps:10.0f}")
     print(f"  faster than real time:      {g.duration / t_warm:10.0f}x  (aim >= 5000x)")
