@@ -89,8 +89,8 @@ def main() -> None:
     print(f"  learn (ten pairs, pooled):  {t_learn_10 * 1e3:8.2f} ms  (aim <= 2000 ms)")
     print(f"  apply, median warm:         {t_warm * 1e3:8.2f} ms  (aim <= 2 ms; best "
           f"{t_best * 1e3:.2f} ms)")
-    print(f"  apply, median CPU time:     {t_cpu * 1e3:8.2f} ms  (the thread's own time: without "
-          "the waits of a shared machine)")
+    print(f"  apply, median CPU time:     {t_cpu * 1e3:8.2f} ms  (the thread's own time: not the "
+          "time it waited for a core)")
     print(f"  apply, median cold:         {t_cold * 1e3:8.2f} ms")
     print(f"  frames styled per second:   {fps:10.0f}")
     print(f"  faster than real time:      {g.duration / t_warm:10.0f}x  (aim >= 5000x)")

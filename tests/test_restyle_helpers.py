@@ -1,5 +1,5 @@
-"""The helpers that let styling reuse what depends on the input only: each gives exactly what
-the direct computation gives."""
+"""The helpers that let styling reuse what depends on the input only: each gives what the direct
+computation gives, exactly (the spline: to rounding, its factorisation differs from scipy's)."""
 
 import numpy as np
 import pytest
@@ -13,16 +13,16 @@ from styler.style.interpolation import FrameSpline
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 5, 40, 1001])
-def test_frame_spline_is_the_trajectorys_spline_bit_for_bit(n):
+def test_frame_spline_is_the_trajectorys_spline_to_rounding(n):
     rng = np.random.default_rng(n)
     times = np.cumsum(rng.uniform(0.005, 0.02, n))
     values = rng.uniform(-1, 1, (n, 9))
     at = np.concatenate([rng.uniform(times[0] - 0.1, times[-1] + 0.1, 300), times])
     spline = FrameSpline(times)
     expected = Trajectory(times, values).at(at)
-    np.testing.assert_array_equal(spline(values, at), expected)
-    np.testing.assert_array_equal(spline(values[:, :3], at), CubicSpline(
-        times, values[:, :3], axis=0)(np.clip(at, times[0], times[-1])))
+    np.testing.assert_allclose(spline(values, at), expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(spline(values[:, :3], at), CubicSpline(
+        times, values[:, :3], axis=0)(np.clip(at, times[0], times[-1])), rtol=0, atol=1e-12)
 
 
 def _hermite_direct(knots, values, slopes, times):

@@ -2,16 +2,17 @@
 
 `Trajectory.at` builds a scipy CubicSpline (not-a-knot) for every call; styling interpolates
 many different poses on the same input times, so `FrameSpline` factorises the spline's
-tridiagonal system once for those times and then gives the same values as
-`Trajectory(times, values).at(t)`: the same equations, solved by LAPACK's factorisation of the
-same matrix (gttrf/gttrs, what scipy's gtsv does in one call), evaluated as scipy's PPoly does.
+tridiagonal system once for those times (a sparse LU, SuperLU) and then gives the values of
+`Trajectory(times, values).at(t)`: the same equations, evaluated as scipy's PPoly does, equal to
+rounding (the factorisation differs from LAPACK's gtsv, which scipy calls).
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy import sparse
 from scipy.interpolate import CubicSpline
-from scipy.linalg.lapack import dgttrf, dgttrs
+from scipy.sparse.linalg import splu
 
 
 class FrameSpline:
@@ -21,7 +22,7 @@ class FrameSpline:
         x = np.asarray(times, dtype=float)
         self.times = x
         self.dx = np.diff(x)[:, None]
-        self._factors: tuple[np.ndarray, ...] | None = None
+        self._lu = None
         if len(x) > 3:  # scipy treats 2 and 3 points apart; those go to scipy itself
             dx = self.dx[:, 0]
             lower, upper = np.empty(len(x) - 1), np.empty(len(x) - 1)
@@ -30,30 +31,26 @@ class FrameSpline:
             upper[1:], lower[:-1] = dx[:-1], dx[1:]
             diag[0], upper[0] = dx[1], x[2] - x[0]
             diag[-1], lower[-1] = dx[-2], x[-1] - x[-3]
-            dl, d, du, du2, ipiv, info = dgttrf(lower, diag, upper)
-            if info != 0:
-                raise ValueError("singular spline system")  # cannot happen for increasing times
-            self._factors = (dl, d, du, du2, ipiv)
+            self._lu = splu(sparse.diags([lower, diag, upper], [-1, 0, 1], format="csc"))
 
     def _slopes(self, values: np.ndarray, chords: np.ndarray) -> np.ndarray:
         """The spline's first derivative at every frame (frames, columns), as scipy solves for
         it; `chords` are the slopes between consecutive frames."""
         x, dxr, slope = self.times, self.dx, chords
-        b = np.empty(values.shape, order="F")  # LAPACK's layout: no copy on the way in
+        b = np.empty(values.shape, order="F")  # SuperLU's layout: no copy on the way in
         b[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
         d = x[2] - x[0]
         b[0] = ((dxr[0] + 2 * d) * dxr[1] * slope[0] + dxr[0] ** 2 * slope[1]) / d
         d = x[-1] - x[-3]
         b[-1] = (dxr[-1] ** 2 * slope[-2] + (2 * d + dxr[-1]) * dxr[-2] * slope[-1]) / d
-        s, _ = dgttrs(*self._factors, b, overwrite_b=True)  # type: ignore[misc]
-        return np.ascontiguousarray(s)  # back to C order for what follows
+        return np.ascontiguousarray(self._lu.solve(b))  # back to C order for what follows
 
     def __call__(self, values: np.ndarray, at: np.ndarray) -> np.ndarray:
         """The spline through `values` (frames, columns) evaluated at times `at`, clipped to the
         frames' span (as Trajectory.at)."""
         x = self.times
         t = np.clip(np.asarray(at, dtype=float), x[0], x[-1])
-        if self._factors is None:
+        if self._lu is None:
             return CubicSpline(x, values, axis=0)(t)
         y = np.asarray(values, dtype=float)
         dxr = self.dx
