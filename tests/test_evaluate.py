@@ -25,6 +25,19 @@ def test_folds_leave_the_target_and_the_held_out_content_out(experiment):
     assert len(one) == sum(len(c) * (len(c) - 1) for c in experiment.contents.values())
 
 
+def test_new_action_folds_learn_from_no_content_of_the_targets_action(experiment):
+    one = experiment.folds(None, None, pooled=False)
+    strict = experiment.folds(None, None, pooled=False, new_action=True)
+    assert set(strict) < set(one)  # fewer cases, none of them new
+    assert all(evaluate.family(c) != evaluate.family(t) for _, s, t in strict for c in s)
+    twins = [(e, s, t) for e, s, t in one if evaluate.family(s[0]) == evaluate.family(t)]
+    assert twins and set(one) - set(strict) == set(twins)  # exactly the twins are left out
+    pooled = experiment.folds(None, None, pooled=True, new_action=True)
+    for e, s, t in pooled:  # every content of the emotion from another action
+        assert set(s) == {c for c in experiment.contents[e]
+                          if evaluate.family(c) != evaluate.family(t)}
+
+
 def test_nested_selection_chooses_without_the_scored_content(experiment, monkeypatch):
     """Every case scored to choose a held-out content's candidate has neither its source nor
     its target there."""

@@ -23,6 +23,11 @@ Pooled variants learn each emotion from every other content's pair at once (styl
 `CANDIDATES` (components and learning settings) by leave-one-content-out *inside* the contents
 other than the target (every case whose source and target both differ from it), and score the
 chosen one on the target: the selection never sees the content it is scored on (`nested`).
+
+"New action" variants hold out the target's whole family (`FAMILIES`): the dataset has pairs of
+near-duplicate contents (a wave and a double wave, the left and the right hand raised), and
+leave-one-content-out lets one of them judge an emotion learned on the other. Holding both out
+is the stricter test of carrying an emotion over to an action it was never learned on.
 """
 
 from __future__ import annotations
@@ -117,6 +122,16 @@ shaped (texture, or band gains then texture), and the shrinkage (none, or the ar
 always with posture, gating and saturation. A first, wider search (bands alone, the notes' prior
 on every family, gating off) lost on every score and is left out (docs/validation.md)."""
 
+FAMILIES: dict[str, str] = {"byebye": "bye", "raise-up-right-hand": "raise-up-left-hand"}
+"""Contents that are the same action as another one (by its name): a double wave is a wave, the
+right hand raised is the left hand raised. Any other content is its own family."""
+
+
+def family(content: str) -> str:
+    """The action a content is a variant of (itself unless FAMILIES says otherwise)."""
+    return FAMILIES.get(content, content)
+
+
 VARIANTS: dict[str, dict] = {
     "paper": {"method": "paper"},
     **{f"paper+{c}": {"method": "styler", "components": [c]} for c in COMPONENTS},
@@ -125,10 +140,15 @@ VARIANTS: dict[str, dict] = {
     "default, pooled": {"method": "styler", "pooled": True},
     "nested, one pair": {"nested": "one"},
     "nested, pooled": {"nested": "pooled"},
+    "paper, new action": {"method": "paper", "new_action": True},
+    "default, new action": {"method": "styler", "new_action": True},
+    "paper, new action, pooled": {"method": "paper", "pooled": True, "new_action": True},
+    "default, new action, pooled": {"method": "styler", "pooled": True, "new_action": True},
 }
 """The ways of styling `styler evaluate` compares: name -> keyword arguments of `style`, with
 "pooled": True to learn from every other content's pair at once, or "nested": "one"/"pooled" for
-nested selection among CANDIDATES (learned from one pair, or pooled)."""
+nested selection among CANDIDATES (learned from one pair, or pooled); "new_action": True learns
+only from other families (FAMILIES) than the target's."""
 
 _NAME = re.compile(r"^(dataset-\d)_(?P<content>.+)_(?P<style>[a-z-]+)_(?P<take>\d+)\.bvh$")
 
@@ -281,9 +301,11 @@ class Experiment:
                     found.unchanged, found.out_of_range, found.neutral_out_of_range, chosen)
 
     def folds(self, emotions: Sequence[str] | None, contents: Sequence[str] | None,
-              pooled: bool, outside: Iterable[str] = ()) -> list[tuple[str, tuple[str, ...], str]]:
+              pooled: bool, outside: Iterable[str] = (), new_action: bool = False
+              ) -> list[tuple[str, tuple[str, ...], str]]:
         """(emotion, sources, target) of every leave-one-content-out case among the contents
-        not in `outside`: one per source (or one with every other content, pooled)."""
+        not in `outside`: one per source (or one with every other content, pooled); with
+        `new_action`, the sources are of other families than the target's."""
         out = []
         skip = set(outside)
         for emotion, have in self.contents.items():
@@ -291,7 +313,8 @@ class Experiment:
                 continue
             have = [c for c in have if c not in skip and (not contents or c in contents)]
             for target in have:
-                others = tuple(c for c in have if c != target)
+                others = tuple(c for c in have if c != target
+                               and not (new_action and family(c) == family(target)))
                 if not others:
                     continue
                 out += ([(emotion, others, target)] if pooled
@@ -366,7 +389,8 @@ def run(
                 SELECTION[variant] = ex.select(nested == "pooled")
             continue
         pooled = bool(kwargs.pop("pooled", False))
-        for e, s, t in ex.folds(emotions, contents, pooled):
+        new_action = bool(kwargs.pop("new_action", False))
+        for e, s, t in ex.folds(emotions, contents, pooled, new_action=new_action):
             cases.append(ex.case(e, s, t, variant, kwargs, settings))
     return cases
 
@@ -465,7 +489,11 @@ def report(cases: Sequence[Case], figure_name: str | None = None) -> str:
         "beyond the paper; `default` is styler's default method "
         f"(components: {', '.join(DEFAULT_COMPONENTS)}). `..., pooled` learns each emotion "
         "from every other content's pair at once (`styler learn N1 E1 N2 E2 ...`): one case "
-        "per emotion and held-out content. `nested, ...`: see below. *Stroke time* is the "
+        "per emotion and held-out content. `..., new action` learns only from contents that "
+        "are not the held-out content's action (" + ", ".join(
+            f"{a} is {b}" for a, b in FAMILIES.items()) + "): leave-one-content-out lets a "
+        "near-duplicate judge an emotion learned on its twin, this does not. "
+        "`nested, ...`: see below. *Stroke time* is the "
         "error of the time per basic period, the tempo without the repetitions (the "
         "emotional takes often repeat a wave more often than the neutral ones, which a "
         "gesture's fixed strokes cannot copy).",
