@@ -384,6 +384,8 @@ def run(
         kwargs = dict(kwargs)
         nested = kwargs.pop("nested", None)
         if nested is not None:
+            if kwargs:
+                raise ValueError(f"variant {variant!r}: a nested variant takes no {sorted(kwargs)}")
             cases += ex.nested(nested == "pooled", variant, emotions)
             if not emotions:
                 SELECTION[variant] = ex.select(nested == "pooled")
@@ -459,6 +461,16 @@ def overall(cases: Sequence[Case]) -> dict[str, dict[str, float]]:
     return {name: ratios(group) for name, group in shown.items()}
 
 
+def _unseen(groups: Mapping[str, Sequence[Case]]) -> str:
+    """The emotions the new-action variants have no case of (captured on one action only), as a
+    clause of the report, or nothing."""
+    every = {c.emotion for name, g in groups.items() if "new action" not in name for c in g}
+    new = [g for name, g in groups.items() if "new action" in name]
+    missing = sorted(every - {c.emotion for g in new for c in g}) if new else []
+    return (f" (so it has no case of {', '.join(missing)}: each was captured on one action "
+            "only, and the new-action rows cover the other emotions)") if missing else ""
+
+
 def report(cases: Sequence[Case], figure_name: str | None = None) -> str:
     """The Markdown report: how it was measured, the variants' summary, each variant's
     per-emotion table, and every case of the default."""
@@ -492,8 +504,8 @@ def report(cases: Sequence[Case], figure_name: str | None = None) -> str:
         "per emotion and held-out content. `..., new action` learns only from contents that "
         "are not the held-out content's action (" + ", ".join(
             f"{a} is {b}" for a, b in FAMILIES.items()) + "): leave-one-content-out lets a "
-        "near-duplicate judge an emotion learned on its twin, this does not. "
-        "`nested, ...`: see below. *Stroke time* is the "
+        "near-duplicate judge an emotion learned on its twin, this does not" + _unseen(groups)
+        + ". `nested, ...`: see below. *Stroke time* is the "
         "error of the time per basic period, the tempo without the repetitions (the "
         "emotional takes often repeat a wave more often than the neutral ones, which a "
         "gesture's fixed strokes cannot copy).",

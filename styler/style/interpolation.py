@@ -37,7 +37,7 @@ class FrameSpline:
         """The spline's first derivative at every frame (frames, columns), as scipy solves for
         it; `chords` are the slopes between consecutive frames."""
         x, dxr, slope = self.times, self.dx, chords
-        b = np.empty(values.shape, order="F")  # SuperLU's layout: no copy on the way in
+        b = np.empty(values.shape, order="F")  # column-major, as SuperLU solves (faster)
         b[1:-1] = 3 * (dxr[1:] * slope[:-1] + dxr[:-1] * slope[1:])
         d = x[2] - x[0]
         b[0] = ((dxr[0] + 2 * d) * dxr[1] * slope[0] + dxr[0] ** 2 * slope[1]) / d

@@ -53,7 +53,7 @@ def velocity(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
     h = np.diff(times)
     step = (times[-1] - times[0]) / (len(times) - 1)
     v = np.empty_like(positions, dtype=float)
-    if np.all(np.abs(h - step) <= 1e-9 * step):  # evenly spaced (to rounding): a cheaper form
+    if np.all(np.abs(h - step) <= 1e-12 * step):  # evenly spaced (to rounding): a cheaper form
         v[1:-1] = (positions[2:] - positions[:-2]) / (2 * step)
         v[0], v[-1] = (positions[1] - positions[0]) / h[0], (positions[-1] - positions[-2]) / h[-1]
         return v
@@ -105,6 +105,7 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     and that gain; `sigma` (s) is the low-pass width separating detail from the motion."""
     if sigma <= 0 or len(times) < 5:
         return positions, 1.0
+    positions = np.asarray(positions, dtype=float)
     span = times[-1] - times[0]
     low = lowpass(positions, sigma * (len(times) - 1) / span)  # sigma in mean frame steps
     detail = positions - low
