@@ -30,6 +30,8 @@ def test_new_action_folds_learn_from_no_content_of_the_targets_action(experiment
     strict = experiment.folds(None, None, pooled=False, new_action=True)
     assert set(strict) < set(one)  # fewer cases, none of them new
     assert all(evaluate.family(c) != evaluate.family(t) for _, s, t in strict for c in s)
+    assert ("sad", ("byebye",), "bye") in one and ("sad", ("byebye",), "bye") not in strict
+    assert ("sad", ("bow",), "bye") in strict
     twins = [(e, s, t) for e, s, t in one if evaluate.family(s[0]) == evaluate.family(t)]
     assert twins and set(one) - set(strict) == set(twins)  # exactly the twins are left out
     pooled = experiment.folds(None, None, pooled=True, new_action=True)

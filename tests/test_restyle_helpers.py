@@ -63,13 +63,25 @@ def test_retime_with_kept_intervals_is_retime():
             speed.retime(motion.times, path, bounds, terms, **options))
 
 
-def test_velocities_at_are_the_gradient_there():
+def test_velocity_at_is_the_gradient_there():
     rng = np.random.default_rng(2)
     times = np.cumsum(rng.uniform(0.005, 0.02, 60))
-    a, b = rng.normal(size=(60, 9)), rng.normal(size=(60, 9))
     idx = np.arange(1, 59, 3)
-    for x, v in zip((a, b), texture.velocities_at((a, b), times, idx), strict=True):
-        np.testing.assert_allclose(v, np.gradient(x, times, axis=0)[idx], rtol=1e-12, atol=1e-12)
+    for x in (rng.normal(size=(60, 9)), rng.normal(size=(60, 9))):
+        np.testing.assert_allclose(texture.velocity_at(times, x, idx),
+                                   np.gradient(x, times, axis=0)[idx], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("spacing", ["even", "uneven", "even, far from 0"])
+def test_velocity_is_the_gradient(spacing):
+    rng = np.random.default_rng(3)
+    times = {"even": np.linspace(0.0, 13.0, 1301),
+             "uneven": np.cumsum(rng.uniform(0.005, 0.02, 400)),
+             "even, far from 0": 1e4 + np.arange(500) / 120}[spacing]
+    x = rng.normal(size=(len(times), 9))
+    expected = np.gradient(x, times, axis=0)
+    np.testing.assert_allclose(texture.velocity(times, x), expected, rtol=0,
+                               atol=1e-9 * np.abs(expected).max())
 
 
 def test_fine_gains_refine_between_the_coarse_neighbours():

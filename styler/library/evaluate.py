@@ -464,8 +464,11 @@ def overall(cases: Sequence[Case]) -> dict[str, dict[str, float]]:
 def _unseen(groups: Mapping[str, Sequence[Case]]) -> str:
     """The emotions the new-action variants have no case of (captured on one action only), as a
     clause of the report, or nothing."""
-    every = {c.emotion for name, g in groups.items() if "new action" not in name for c in g}
-    new = [g for name, g in groups.items() if "new action" in name]
+    def new_action(name: str) -> bool:
+        return bool(VARIANTS.get(name, {}).get("new_action"))
+
+    every = {c.emotion for name, g in groups.items() if not new_action(name) for c in g}
+    new = [g for name, g in groups.items() if new_action(name)]
     missing = sorted(every - {c.emotion for g in new for c in g}) if new else []
     return (f" (so it has no case of {', '.join(missing)}: each was captured on one action "
             "only, and the new-action rows cover the other emotions)") if missing else ""

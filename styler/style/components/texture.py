@@ -48,19 +48,16 @@ def fine_gains(k: int) -> np.ndarray:
 
 
 def velocity(times: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Joint velocity at every frame (frames, joints), as np.gradient along time (central
-    differences inside, one-sided at the ends), in fewer passes."""
+    """Joint velocity at every frame (frames, joints), as np.gradient along time: central
+    differences inside (in a cheaper form for evenly spaced frames), one-sided at the ends."""
     h = np.diff(times)
     step = (times[-1] - times[0]) / (len(times) - 1)
     v = np.empty_like(positions, dtype=float)
-    if np.all(np.abs(h - step) <= 1e-12 * step):  # evenly spaced (to rounding): a cheaper form
+    if np.all(np.abs(h - step) <= 1e-12 * step):  # evenly spaced (to rounding)
         v[1:-1] = (positions[2:] - positions[:-2]) / (2 * step)
-        v[0], v[-1] = (positions[1] - positions[0]) / h[0], (positions[-1] - positions[-2]) / h[-1]
-        return v
-    h = h[:, None]
-    chords = np.diff(positions, axis=0) / h
-    v[1:-1] = (h[1:] * chords[:-1] + h[:-1] * chords[1:]) / (h[:-1] + h[1:])
-    v[0], v[-1] = chords[0], chords[-1]
+    else:
+        v[1:-1] = velocity_at(times, positions, np.arange(1, len(times) - 1))
+    v[0], v[-1] = (positions[1] - positions[0]) / h[0], (positions[-1] - positions[-2]) / h[-1]
     return v
 
 
@@ -89,14 +86,13 @@ def lowpass(positions: np.ndarray, sigma: float) -> np.ndarray:
     return full[:, 2 * radius : 2 * radius + n].T
 
 
-def velocities_at(arrays: Sequence[np.ndarray], times: np.ndarray,
-                  idx: np.ndarray) -> list[np.ndarray]:
-    """Central-difference velocity of each of `arrays` (frames, joints) at frames `idx`
-    (interior frames), as np.gradient there."""
+def velocity_at(times: np.ndarray, positions: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Central-difference velocity of `positions` (frames, joints) at interior frames `idx`, as
+    np.gradient there."""
     h0, h1 = (times[idx] - times[idx - 1])[:, None], (times[idx + 1] - times[idx])[:, None]
     h0s, h1s = h0**2, h1**2
-    mid, denominator = h1s - h0s, h0 * h1 * (h0 + h1)
-    return [(h0s * x[idx + 1] - h1s * x[idx - 1] + mid * x[idx]) / denominator for x in arrays]
+    return (h0s * positions[idx + 1] - h1s * positions[idx - 1]
+            + (h1s - h0s) * positions[idx]) / (h0 * h1 * (h0 + h1))
 
 
 def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
@@ -117,7 +113,7 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     exact = float(np.abs(v).mean())
     stride = max(1, len(times) // SEARCH_FRAMES)  # the gain search on every stride-th frame
     idx = np.arange(1, len(times) - 1, stride)
-    v_low = velocities_at((low,), times, idx)[0]
+    v_low = velocity_at(times, low, idx)
     v_detail = (v[idx] - v_low).ravel()  # velocity is linear: detail's = positions' - low's
     v_low = v_low.ravel()
     estimate = float(np.abs(v[idx]).mean())  # the sampled mean speed at gain 1
