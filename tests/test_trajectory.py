@@ -25,6 +25,9 @@ def test_immutable():
         ([0.0], np.zeros((1, 9)), "times"),
         ([0.0, 1.0], np.zeros((2, 8)), "positions"),
         ([0.0, np.nan], np.zeros((2, 9)), "times"),
+        ([0.0, 1.0, np.inf], np.zeros((3, 9)), "times"),  # increasing, yet not a time
+        ([-np.inf, 0.0, 1.0], np.zeros((3, 9)), "times"),
+        ([0.0, 1.0], np.array([[0.0] * 9, [0.0] * 8 + [np.nan]]), "wrist_dev"),
         ([0.0, 1.0], np.array([[0.0] * 9, [np.inf] + [0.0] * 8]), "sternum_flex"),
         ([0.0, 1.0], np.array([[0.0] * 5 + [120.0] + [0.0] * 3] * 2), "elbow_flex"),
     ],

@@ -23,6 +23,26 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _diagnose(times: np.ndarray, positions: np.ndarray, steps: np.ndarray) -> None:
+    """Raise the InputError naming the first bad time stamp or value."""
+    if not np.all(np.isfinite(times)):
+        raise InputError("non-finite time stamp", field="times")
+    bad = ~np.isfinite(positions)
+    if bad.any():
+        k, j = np.argwhere(bad)[0]
+        raise InputError(f"non-finite value at frame {k}", field=JOINTS[j])
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0)) + 1
+        raise InputError(f"time must strictly increase (frame {k}: {times[k]:g} s)",
+                         field="times")
+    k, j = np.argwhere(np.abs(positions) > MAX_ABS_ANGLE)[0]
+    raise InputError(
+        f"{positions[k, j]:g} at frame {k} is not a plausible angle in radians "
+        "(degrees given?)",
+        field=JOINTS[j],
+    )
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """Joint positions of the 9-DOF arm over time.
@@ -50,25 +70,11 @@ class Trajectory:
                 f"shape {positions.shape}, expected ({len(times)}, {len(JOINTS)})",
                 field="positions",
             )
-        if not np.all(np.isfinite(times)):
-            raise InputError("non-finite time stamp", field="times")
-        bad = ~np.isfinite(positions)
-        if bad.any():
-            k, j = np.argwhere(bad)[0]
-            raise InputError(f"non-finite value at frame {k}", field=JOINTS[j])
         steps = np.diff(times)
-        if np.any(steps <= 0):
-            k = int(np.argmax(steps <= 0)) + 1
-            raise InputError(f"time must strictly increase (frame {k}: {times[k]:g} s)",
-                             field="times")
-        big = np.abs(positions) > MAX_ABS_ANGLE
-        if big.any():
-            k, j = np.argwhere(big)[0]
-            raise InputError(
-                f"{positions[k, j]:g} at frame {k} is not a plausible angle in radians "
-                "(degrees given?)",
-                field=JOINTS[j],
-            )
+        # one pass each in the common case (NaN fails every comparison); diagnosed if not
+        if not (np.isfinite(times[0]) and np.isfinite(times[-1]) and np.all(steps > 0)
+                and np.abs(positions).max() <= MAX_ABS_ANGLE):
+            _diagnose(times, positions, steps)
         bounds = None
         if self.boundaries is not None:
             bounds = tuple(sorted(float(b) for b in self.boundaries))

@@ -3,8 +3,8 @@
 `Trajectory.at` builds a scipy CubicSpline (not-a-knot) for every call; styling interpolates
 many different poses on the same input times, so `FrameSpline` factorises the spline's
 tridiagonal system once for those times (a sparse LU, SuperLU) and then gives the values of
-`Trajectory(times, values).at(t)`: the same equations, evaluated as scipy's PPoly does, equal to
-rounding (the factorisation differs from LAPACK's gtsv, which scipy calls).
+`Trajectory(times, values).at(t)`: the same equations, equal to rounding (the factorisation
+differs from LAPACK's gtsv, which scipy calls, and the cubic is summed by Horner's rule).
 """
 
 from __future__ import annotations
@@ -60,5 +60,8 @@ class FrameSpline:
         c0, c1 = cubic / dxr, (slope - s[:-1]) / dxr - cubic
         k = np.clip(np.searchsorted(x, t, side="right") - 1, 0, len(x) - 2)
         u = (t - x[k])[:, None]
-        return (np.take(y, k, axis=0) + np.take(s, k, axis=0) * u  # summed as scipy's PPoly
-                + np.take(c1, k, axis=0) * (u * u) + np.take(c0, k, axis=0) * (u * u * u))
+        out = np.take(c0, k, axis=0)  # Horner's rule, in place
+        for coefficient in (c1, s, y):
+            out *= u
+            out += np.take(coefficient, k, axis=0)
+        return out

@@ -72,9 +72,6 @@ def lowpass(positions: np.ndarray, sigma: float) -> np.ndarray:
     radius = int(4.0 * sigma + 0.5)
     if radius <= 24:
         return gaussian_filter1d(positions, sigma, axis=0, mode="nearest")
-    x = np.arange(-radius, radius + 1)
-    kernel = np.exp(-0.5 * (x / sigma) ** 2)
-    kernel /= kernel.sum()
     n = len(positions)
     padded = np.empty((positions.shape[1], n + 2 * radius))  # a row per joint: FFTs run along rows
     padded[:, :radius], padded[:, radius + n :] = positions[:1].T, positions[-1:].T  # edges held
@@ -82,8 +79,20 @@ def lowpass(positions: np.ndarray, sigma: float) -> np.ndarray:
     # a circular convolution as long as the padded rows is exact on the frames kept: what wraps
     # round lands only on the padding
     size = fft.next_fast_len(padded.shape[1], real=True)
-    full = fft.irfft(fft.rfft(padded, size) * fft.rfft(kernel, size), size)
+    full = fft.irfft(fft.rfft(padded, size) * kernel_spectrum(sigma, radius, size), size)
     return full[:, 2 * radius : 2 * radius + n].T
+
+
+@lru_cache(maxsize=8)
+def kernel_spectrum(sigma: float, radius: int, size: int) -> np.ndarray:
+    """The rfft, at `size`, of the normalised Gaussian of width `sigma` cut at `radius` frames
+    (kept: a gesture styled again has the same width)."""
+    x = np.arange(-radius, radius + 1)
+    kernel = np.exp(-0.5 * (x / sigma) ** 2)
+    kernel /= kernel.sum()
+    spectrum = fft.rfft(kernel, size)
+    spectrum.setflags(write=False)
+    return spectrum
 
 
 def velocity_at(times: np.ndarray, positions: np.ndarray, idx: np.ndarray) -> np.ndarray:
@@ -104,11 +113,11 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
     positions = np.asarray(positions, dtype=float)
     span = times[-1] - times[0]
     low = lowpass(positions, sigma * (len(times) - 1) / span)  # sigma in mean frame steps
-    detail = positions - low
-    ends = np.multiply.outer((times - times[0]) / span, detail[-1] - detail[0])
-    ends += detail[0]
+    first, last = positions[0] - low[0], positions[-1] - low[-1]
+    ends = np.multiply.outer((times - times[0]) / span, last - first)
+    ends += first
     low += ends  # no detail at the ends: they stay put
-    detail -= ends
+    detail = positions - low
     v = velocity(times, positions)
     exact = float(np.abs(v).mean())
     stride = max(1, len(times) // SEARCH_FRAMES)  # the gain search on every stride-th frame
@@ -131,7 +140,9 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
 
     gains = fine_gains(best(COARSE_GAINS))
     gain = float(gains[best(gains)])
-    return low + gain * detail, gain
+    detail *= gain
+    detail += low
+    return detail, gain
 
 
 @dataclass(frozen=True)
