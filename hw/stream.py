@@ -74,6 +74,21 @@ SPIN = 0.0005
 EXIT_OK, EXIT_FAULT, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
 
 
+MAX_STREAM_RATE = 200.0
+"""Highest goal rate streamed, Hz. Each cycle is a sync write of the goals and a sync read of the
+state of nine servos, 2-4 ms on a 1 Mbps bus with a 1 ms USB latency timer: faster, cycles
+overrun and slots are skipped (the fake bus on a busy 2-core machine: 162 Hz achieved of 200,
+234 of 250), so the servos would get fewer goals than the check simulated."""
+
+
+def check_stream_rate(rate: float) -> float:
+    """`rate` (Hz) if in (0, MAX_STREAM_RATE], else InputError naming "rate"."""
+    if not (math.isfinite(rate) and 0 < rate <= MAX_STREAM_RATE):
+        raise InputError(f"must be in (0, {MAX_STREAM_RATE:g}] Hz for the servos, got "
+                         f"{rate:g}", field="rate")
+    return rate
+
+
 class Refused(Exception):
     """A motion that may not be streamed (not checked, infeasible, or no feasible way to reach
     it from the present pose). Nothing moved because of it."""
@@ -398,8 +413,7 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
     move to rest is infeasible (nothing moved; the servos hold the present pose)."""
     if not bus.ready:
         raise RuntimeError("the bus is not set up (use `with Bus(config, port) as bus:`)")
-    if not rate > 0 or not math.isfinite(rate):
-        raise InputError(f"must be a positive number of Hz, got {rate:g}", field="rate")
+    check_stream_rate(rate)
     end = end or config.playback.end
     if end not in ("hold", "rest"):
         raise InputError(f"must be hold or rest, got {end!r}", field="end")

@@ -121,6 +121,9 @@ ERRORS = {
     "one keyframe": (lambda d: d.update(keyframes=[{"t": 0.0, "pose": "rest"}]), "keyframes",
                      "at least 2"),
     "zero rate": (lambda d: d.update(rate=0), "rate", "Hz"),
+    "rate beyond any servo's": (lambda d: d.update(rate=1e9), "rate", "1000] Hz"),
+    "a last time in milliseconds": (_set_key(3, t=2400.0 * 1000), "keyframes",
+                                    "orders of magnitude"),  # refused before it is sampled
     "description on two lines": (lambda d: d.update(description="a\nb"), "description",
                                  "one line"),
 }

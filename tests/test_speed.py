@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from styler.errors import InputError
 from styler.style.speed import (
     BINS,
     TEMPO_CAP,
@@ -159,6 +160,19 @@ def test_correspondence_maps_boundaries_onto_boundaries():
     assert np.all(np.diff(source) >= 0) and source[0] == 0.0 and np.isclose(source[-1], 2.0)
     assert np.allclose(np.diff(new_t[bounds]), 0.5 * np.diff(t[bounds]))
     assert np.isclose(np.median(np.diff(out_t)), 1 / RATE, rtol=0.02)
+
+
+def test_a_tempo_off_by_orders_of_magnitude_is_refused_before_it_is_sampled():
+    """A million-fold stretch of 2 s at 100 Hz is 2e8 frames: an InputError, not a MemoryError."""
+    t = np.linspace(0, 2.0, 201)
+    path = line_path(t, lambda u: np.sin(2 * np.pi * u))
+    n = tmpl(np.ones(BINS), 1.0)
+    with pytest.raises(InputError, match="orders of magnitude"):
+        correspondence(t, path, np.array([0, 200]), [SpeedTerm(n, n, 1.0)], rate=RATE,
+                       duration=1e6)
+    out_t, _, _ = correspondence(t, path, np.array([0, 200]), [SpeedTerm(n, n, 1.0)],
+                                 rate=RATE, duration=1e3)  # long, yet within MAX_FRAMES
+    assert np.isclose(out_t[-1], 2e3)
 
 
 def test_arc_length():

@@ -63,3 +63,10 @@ def test_shift_to_zero():
     traj = Trajectory(np.array([1.0, 2.0, 3.0]), np.zeros((3, 9)), boundaries=(2.0,))
     z = traj.shifted_to_zero()
     assert z.times[0] == 0.0 and z.boundaries == (1.0,)
+
+
+@pytest.mark.parametrize("rate", [0.0, -5.0, np.nan, 1e9])
+def test_resample_refuses_rates_out_of_range(rate):
+    with pytest.raises(InputError) as e:
+        swing().resample(rate)
+    assert e.value.field == "rate"

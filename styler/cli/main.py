@@ -240,9 +240,12 @@ def _styled(args: argparse.Namespace, library=None):
 
 def cmd_apply(args: argparse.Namespace) -> int:
     from styler.motion.files import write_trajectory
+    from styler.motion.trajectory import check_rate
 
     _output(args.output, "-o", TRAJECTORY_FILES)
     _positive(args.rate, "--rate", "Hz")
+    if args.rate is not None:
+        check_rate(args.rate)
     _, blend, styled = _styled(args)
     write_trajectory(styled, args.output)
     print(f"{args.output}: {blend.name} at intensity {args.intensity:g}, "
@@ -389,7 +392,10 @@ def cmd_play(args: argparse.Namespace) -> int:
     _only_with(args, SIM_ONLY if args.hw else HW_ONLY, "--sim" if args.hw else "--hw")
     limits = _limits(args)
     if args.hw:  # style and check here, stream in hw/ (it refuses what failed the check)
+        from hw.stream import check_stream_rate
         from styler.cli.hardware import check_hw_options, run_play
+
+        check_stream_rate(args.control_rate)
 
         port = check_hw_options(args.port, args.baud, args.config, args.log)
         return run_play(_prepare(args, limits), port=port, baud=args.baud,

@@ -63,14 +63,13 @@ from typing import Any
 import numpy as np
 
 from styler.errors import InputError
-from styler.motion.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory, check_rate, frame_count
 from styler.robot.arm import JOINTS, Arm, load_arm
 
 FORMAT = "styler.gesture"
 VERSION = 1
 INTERPOLATIONS: tuple[str, ...] = ("minjerk", "spline")
 DEFAULT_RATE = 100.0
-MAX_RATE = 1000.0
 REST_TOLERANCE = 1e-6
 """How close (rad) the first and last keys must be to the rest pose."""
 
@@ -200,9 +199,9 @@ def compile_keyframes(spec: GestureSpec, arm: Arm | None = None) -> Trajectory:
     arm = arm or load_arm()
     try:
         _check_spec(spec, arm)
+        n = frame_count(spec.duration, spec.rate, "the gesture", field="keyframes")
     except InputError as exc:
         raise exc.at(source=spec.source) from None
-    n = max(2, round(spec.duration * spec.rate) + 1)
     times = spec.keyframes[0].t + np.linspace(0.0, spec.duration, n)
     positions = evaluate_keyframes(spec, times)
     return Trajectory(
@@ -401,8 +400,7 @@ def _check_spec(spec: GestureSpec, arm: Arm) -> None:
             f"unknown interpolation {spec.interpolation!r}; valid: {', '.join(INTERPOLATIONS)}",
             field="interpolation",
         )
-    if not (math.isfinite(spec.rate) and 0 < spec.rate <= MAX_RATE):
-        raise InputError(f"must be in (0, {MAX_RATE:g}] Hz, got {spec.rate:g}", field="rate")
+    check_rate(spec.rate)
     keys = spec.keyframes
     if len(keys) < 2:
         raise InputError(f"need at least 2 keyframes (rest … rest), got {len(keys)}",

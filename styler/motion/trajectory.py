@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,6 +16,33 @@ from styler.robot.arm import JOINTS
 
 MAX_ABS_ANGLE = 2 * np.pi
 """Largest joint angle accepted, rad: larger values are almost surely degrees."""
+
+MAX_RATE = 1000.0
+"""Highest frame (or goal) rate accepted anywhere, Hz: ten times the servos' usual goal rate."""
+
+MAX_FRAMES = 1_000_000
+"""Most frames a motion may be sampled into (2.8 h at 100 Hz, 72 MB of positions): a gesture
+that long means a time or a tempo off by orders of magnitude, and styling it would exhaust
+memory."""
+
+
+def check_rate(rate: float, field: str = "rate") -> float:
+    """`rate` (Hz) if in (0, MAX_RATE], else InputError naming `field`."""
+    if not (math.isfinite(rate) and 0 < rate <= MAX_RATE):
+        raise InputError(f"must be in (0, {MAX_RATE:g}] Hz, got {rate:g}", field=field)
+    return rate
+
+
+def frame_count(duration: float, rate: float, what: str = "the motion",
+                field: str = "duration") -> int:
+    """Frames of `what`, `duration` s sampled at `rate` Hz, both ends included (at least 2);
+    InputError naming `field` beyond MAX_FRAMES."""
+    frames = duration * rate + 1
+    if not frames <= MAX_FRAMES:  # NaN and infinity too
+        raise InputError(f"{what} would last {duration:.4g} s: {frames:.3g} frames at {rate:g} Hz, "
+                         f"more than {MAX_FRAMES:,} (a time or tempo off by orders of "
+                         "magnitude?)", field=field)
+    return max(2, round(duration * rate) + 1)
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
@@ -113,9 +141,7 @@ class Trajectory:
 
     def resample(self, rate: float) -> Trajectory:
         """The same motion sampled at `rate` Hz, keeping the first and last instant."""
-        if not rate > 0:
-            raise InputError(f"rate must be positive, got {rate:g}", field="rate")
-        n = max(2, round(self.duration * rate) + 1)
+        n = frame_count(self.duration, check_rate(rate))
         times = np.linspace(self.times[0], self.times[-1], n)
         return self.replace(times=times, positions=self.at(times))
 

@@ -35,7 +35,7 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 
 from styler.errors import InputError
-from styler.motion.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory, check_rate
 from styler.physics import heat
 from styler.physics.sim import simulate
 from styler.physics.variants import scratch, variant
@@ -122,6 +122,8 @@ class CheckLimits:
                 raise InputError(f"must be non-negative, got {value:g}", field=f.name)
             if (f.name in positive or f.name in optional) and value <= 0:
                 raise InputError(f"must be positive, got {value:g}", field=f.name)
+            if f.name in ("check_rate", "control_rate"):
+                check_rate(value, f.name)
         if self.derate > 1:
             raise InputError(f"must be in (0, 1], got {self.derate:g}", field="derate")
 

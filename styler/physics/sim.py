@@ -16,7 +16,7 @@ import numpy as np
 from mujoco import rollout
 
 from styler.errors import InputError
-from styler.motion.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory, check_rate
 from styler.physics.variants import scratch, variant
 from styler.robot.arm import JOINTS, Arm, load_arm
 
@@ -69,8 +69,7 @@ def simulate(
     keeps its last goal (the check reports them as limit violations either way).
     """
     arm = arm or load_arm()
-    if not (np.isfinite(control_rate) and control_rate > 0):
-        raise InputError(f"must be positive, got {control_rate:g} Hz", field="control_rate")
+    check_rate(control_rate, "control_rate")
     if not (np.isfinite(hold) and hold >= 0):
         raise InputError(f"must be non-negative, got {hold:g} s", field="hold")
     model = arm.model

@@ -31,6 +31,8 @@ from typing import Literal
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from styler.motion.trajectory import frame_count
+
 BINS = 100
 """Bins of normalised arc length in a template."""
 
@@ -264,7 +266,7 @@ def correspondence(
     """
     rate = rate or float(1.0 / np.median(np.diff(times)))
     new_times = retime(times, path, bounds, terms, mode, smoothing, duration, gain, frames)
-    n_out = max(2, round(new_times[-1] * rate) + 1)
+    n_out = frame_count(new_times[-1], rate, "the styled motion")
     out_times = np.linspace(0.0, new_times[-1], n_out)
     source = np.interp(out_times, new_times, times)
     return out_times, source, new_times

@@ -31,7 +31,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from styler.errors import InputError
-from styler.motion.trajectory import Trajectory
+from styler.motion.trajectory import Trajectory, check_rate
 from styler.robot.arm import CATEGORIES, Arm, load_arm, per_joint
 from styler.style import amplitude, anchors, speed
 from styler.style.alignment import align, map_time
@@ -421,6 +421,8 @@ def style(
     if speed_mode not in ("ratio", "replace"):
         raise InputError(f"unknown speed mode {speed_mode!r}; use ratio or replace",
                          field="speed_mode")
+    if rate is not None:
+        check_rate(rate)
     chosen = _components(method, components)
     blend = as_blend(emotion).scaled(_check_intensity(intensity, "intensity"))
     for t, w in blend.terms:
@@ -462,11 +464,15 @@ def style(
     duration, gain = (1.0, _run(Stage.TIMING, np.ones(len(motion) - 1), steps, blend, gates,
                                 at)) if timed else (None, None)
     frames = at.input_fact("intervals", lambda: speed.intervals(motion.times, path, bounds))
-    out_times, source, new_times = speed.correspondence(
-        motion.times, path, bounds, terms, speed_mode,
-        rate or at.input_fact("rate", lambda: motion.rate),
-        smoothing=WARP_SMOOTHING * at.tau_c, duration=duration, gain=gain, frames=frames,
-    )
+    try:
+        out_times, source, new_times = speed.correspondence(
+            motion.times, path, bounds, terms, speed_mode,
+            rate or at.input_fact("rate", lambda: motion.rate),
+            smoothing=WARP_SMOOTHING * at.tau_c, duration=duration, gain=gain, frames=frames,
+        )
+    except InputError as exc:  # a tempo far out of range: say whose
+        gesture = motion.metadata.get("name", "the motion")
+        raise exc.at(source=f"emotion {blend.name!r} on {gesture!r}") from None
     t0 = float(motion.times[0])
     if meta.get("markers"):  # a marker keeps its moment of the gesture, in styled time
         meta["markers"] = [[name, float(np.interp(t, source, t0 + out_times))]
