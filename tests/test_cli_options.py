@@ -4,6 +4,7 @@ the renderer's missing libraries named in one line."""
 from __future__ import annotations
 
 import ctypes.util
+import importlib
 import os
 import select
 import subprocess
@@ -312,3 +313,16 @@ def test_fix_shows_its_progress_bar_through_every_repair_check(tmp_path, capsys)
     code, out, err = run(["check", "neutral", fast, "--fix", "--no-sim", "--json"], capsys)
     doc = json.loads(out)
     assert code == 0 and doc["repair"]["slowdown"] > 1.0 and err == "", err
+
+
+def test_ctrl_c_while_the_options_are_parsed_is_a_stated_interruption(monkeypatch, capsys):
+    """Ctrl-C before the command runs (modules loading, parser building) ends like one during
+    it: "styler: interrupted", status 130, no traceback."""
+    cli = importlib.import_module("styler.cli.main")  # the module: styler.cli.main is the function
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    code, out, err = run(["list"], capsys)
+    assert (code, out, err) == (130, "", "styler: interrupted\n")

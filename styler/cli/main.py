@@ -781,6 +781,14 @@ def _add_check_args(p: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `styler` console script."""
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:  # also while the modules load and the options are parsed
+        print("styler: interrupted", file=sys.stderr)
+        return 130
+
+
+def _run(argv: Sequence[str] | None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line
     argv = [a for a in argv if a != "--debug"]
@@ -796,9 +804,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return args.fn(args)
-    except KeyboardInterrupt:
-        print("styler: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:  # `styler ... | head`: the reader left; not an error of ours
         sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (Python flushes stdout at exit)
         return 0
