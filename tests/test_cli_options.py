@@ -89,6 +89,8 @@ def bad_options(tmp: Path, port: str):
          "positive"),
         (["plot", "angry", "knock", "-o", tmp / "p.png", "--joints", "knee"], "--joints",
          "knee"),
+        (["plot", "angry", "knock", "-o", tmp / "p.png", "--joints", ","], "--joints",
+         "at least one joint"),
         (["matrix", "-o", tmp / "no" / "library.md"], "-o", "does not exist"),
         (["matrix", "--workers", "0"], "--workers", "at least 1"),
         (["evaluate", "--data", tmp, "-o", tmp / "validation.png"], "-o", ".md"),

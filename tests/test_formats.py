@@ -56,6 +56,9 @@ def test_csv_header_and_column_order(tmp_path):
          "wrist_dev"),
         ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,x" + ",0" * 8 + "\n", "line 3"),
         ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n0" + ",0" * 9 + "\n", "increase"),
+        # the last row cut short (was StopIteration); the line counts comments too
+        ("# c\ntime," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,0.5\n", "line 4: 2 values"),
+        ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1" + ",0" * 10 + "\n", "line 3"),
     ],
 )
 def test_bad_csv(text, match):
@@ -83,6 +86,33 @@ def test_bad_json(tmp_path):
     bad = {**doc, "positions": [[0.0] * 9, [float("nan")] * 9, *doc["positions"][2:]]}
     with pytest.raises(InputError, match="non-finite"):
         trajectory_from_dict(json.loads(json.dumps(bad)), "x.json")
+
+
+def test_binary_file_is_named_not_a_traceback(tmp_path):
+    for name in ("bin.csv", "bin.json"):
+        (tmp_path / name).write_bytes(b"\xff\xfetime\n")
+        with pytest.raises(InputError, match="not a UTF-8 text file") as e:
+            read_trajectory(tmp_path / name)
+        assert e.value.source == str(tmp_path / name)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"boundaries": "x"}, "boundaries"),
+        ({"boundaries": [0.5, "x"]}, "boundaries"),
+        ({"metadata": 5}, "metadata"),
+        ({"metadata": {"markers": "junk"}}, "metadata.markers"),
+        ({"metadata": {"markers": [["contact"]]}}, "metadata.markers"),
+        ({"metadata": {"anchors": [[0.5, "x"]]}}, "metadata.anchors"),
+        ({"metadata": {"anchors": [[1.0, 0.5]]}}, "metadata.anchors"),
+    ],
+)
+def test_bad_boundaries_and_metadata_name_the_field(change, field):
+    doc = trajectory_to_dict(swing()) | change
+    with pytest.raises(InputError) as e:
+        trajectory_from_dict(json.loads(json.dumps(doc)), "x.json")
+    assert e.value.source == "x.json" and e.value.field == field
 
 
 def test_transform_round_trip(tmp_path):

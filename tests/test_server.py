@@ -323,6 +323,12 @@ def gestures(tmp_path_factory) -> dict[str, str]:
     beyond = folder / "beyond.json"  # the elbow past straight: infeasible even after repair
     write_trajectory(there_and_back({ELBOW: -0.5}), beyond)
     paths["beyond"] = str(beyond)
+    cut = folder / "cut.csv"  # the last row cut short, and a file that is not text
+    write_trajectory(there_and_back({ELBOW: 0.5}), cut)
+    cut.write_text(cut.read_text()[:-40])
+    paths["cut"] = str(cut)
+    paths["binary"] = str(folder / "binary.csv")
+    Path(paths["binary"]).write_bytes(b"\xff\xfetime\n")
     return paths
 
 
@@ -610,6 +616,8 @@ def test_bad_requests_name_the_choices_and_queue_nothing(served, gestures):
         ({"gesture": "wave", "colour": "red"}, ("unknown field 'colour'", "gesture")),
         ({"emotion": "angry"}, ("gesture", "required")),
         ([1, 2], ("JSON object",)),
+        ({"gesture": gestures["cut"]}, ("cut.csv", "values, the header has 10")),
+        ({"gesture": gestures["binary"]}, ("binary.csv", "not a UTF-8 text file")),
     ]
     for body, words in cases:
         code, doc = served.post("/perform", body)

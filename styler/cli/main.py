@@ -269,6 +269,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     _output(args.output, "-o", (".png",))
     unknown = [j for j in args.joints if j not in JOINTS]
+    if not args.joints:
+        raise InputError(f"name at least one joint, from {', '.join(JOINTS)}",
+                         source="--joints")
     if unknown:
         raise InputError(f"unknown joint {unknown[0]!r}; use {', '.join(JOINTS)}",
                          source="--joints")

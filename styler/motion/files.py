@@ -66,14 +66,25 @@ def sha256_file(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def read_text(path: Path) -> str:
+    """The UTF-8 text of an input file, or InputError naming it (missing, unreadable, binary)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("file not found", source=str(path)) from None
+    except OSError as e:
+        raise InputError(f"cannot read: {e.strerror or e}", source=str(path)) from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a UTF-8 text file (byte {e.start})", source=str(path)) from None
+
+
 def read_document(path: Path, expected: str, versions: tuple[int, ...] = (VERSION,)
                   ) -> dict[str, Any]:
     """A versioned JSON document of format `expected`, or InputError naming the file."""
+    text = read_text(path)
     try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError("file not found", source=str(path)) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
         raise InputError(f"not valid JSON ({e})", source=str(path)) from None
     if not isinstance(doc, dict) or doc.get("format") != expected:
         raise InputError(f"not a {expected} file (\"format\" should be {expected!r})",
@@ -124,8 +135,9 @@ def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
                          source=source, field="positions")
     positions = _reorder(list(joints), positions, source, "joints")
     try:
+        metadata = doc.get("metadata")
         return Trajectory(times, positions, boundaries=doc.get("boundaries"),
-                          metadata=doc.get("metadata") or {})
+                          metadata={} if metadata is None else metadata)
     except InputError as e:
         raise e.at(source) from None
 
@@ -153,33 +165,29 @@ def trajectory_to_csv(traj: Trajectory, f: io.TextIOBase) -> None:
 
 def trajectory_from_csv(text: str, source: str = "") -> Trajectory:
     """A trajectory from CSV text with header `time,<the 9 joint names>`."""
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+    numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
         raise InputError("empty file", source=source)
-    rows = list(csv.reader(lines))
+    rows = list(csv.reader(ln for _, ln in numbered))
     header = [h.strip() for h in rows[0]]
     if not header or header[0] != "time":
         raise InputError("first column must be 'time'", source=source, field="header")
-    try:
-        data = np.array([[float(v) for v in r] for r in rows[1:]], dtype=float)
-    except ValueError as e:
-        line = next(i for i, r in enumerate(rows[1:], start=2) if not _numeric(r))
-        raise InputError(f"line {line}: {e}", source=source) from None
-    if data.ndim != 2 or data.shape[1] != len(header):
-        raise InputError(f"every row needs {len(header)} values", source=source)
+    values = []
+    for (line, _), row in zip(numbered[1:], rows[1:], strict=True):
+        if len(row) != len(header):  # a short last row: the file was cut off
+            raise InputError(f"line {line}: {len(row)} values, the header has {len(header)}",
+                             source=source)
+        try:
+            values.append([float(v) for v in row])
+        except ValueError as e:
+            raise InputError(f"line {line}: {e}", source=source) from None
+    data = np.array(values, dtype=float).reshape(len(values), len(header))
     positions = _reorder(header[1:], data[:, 1:], source, "header")
     try:
         return Trajectory(data[:, 0], positions)
     except InputError as e:
         raise e.at(source) from None
-
-
-def _numeric(row: list[str]) -> bool:
-    try:
-        [float(v) for v in row]
-    except ValueError:
-        return False
-    return True
 
 
 def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
@@ -195,7 +203,7 @@ def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
     if suffix == ".json":
         traj = trajectory_from_dict(read_document(path, TRAJECTORY_FORMAT), str(path))
     elif suffix == ".csv":
-        traj = trajectory_from_csv(path.read_text(), str(path))
+        traj = trajectory_from_csv(read_text(path), str(path))
     else:
         raise InputError(f"unknown extension {suffix!r}; use .json, .csv or .bvh",
                          source=str(path))

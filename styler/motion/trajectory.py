@@ -43,6 +43,41 @@ def _diagnose(times: np.ndarray, positions: np.ndarray, steps: np.ndarray) -> No
     )
 
 
+def _number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def _boundaries(values: Any) -> tuple[float, ...]:
+    """Sorted boundary times from a list of numbers, else InputError naming the field."""
+    if isinstance(values, str | bytes | Mapping) or not hasattr(values, "__iter__"):
+        raise InputError("must be a list of times in seconds", field="boundaries")
+    values = list(values)
+    try:
+        bounds = [float(b) for b in values]
+    except (TypeError, ValueError):
+        bounds = []
+    if len(bounds) != len(values) or not all(np.isfinite(bounds)):
+        raise InputError("must be a list of times in seconds", field="boundaries")
+    return tuple(sorted(bounds))
+
+
+def _check_metadata(metadata: Any) -> None:
+    """Refuse metadata styling would trip on later: not an object, or `markers` / `anchors`
+    that are not lists of [name, t] / [start, end] (seconds), naming the bad field."""
+    if not isinstance(metadata, Mapping):
+        raise InputError("must be an object", field="metadata")
+    markers, anchored = metadata.get("markers", ()), metadata.get("anchors", ())
+    if not isinstance(markers, list | tuple) or not all(
+            isinstance(m, list | tuple) and len(m) == 2 and isinstance(m[0], str)
+            and _number(m[1]) for m in markers):
+        raise InputError("must be a list of [name, time in seconds]", field="metadata.markers")
+    if not isinstance(anchored, list | tuple) or not all(
+            isinstance(a, list | tuple) and len(a) == 2 and _number(a[0]) and _number(a[1])
+            and a[0] <= a[1] for a in anchored):
+        raise InputError("must be a list of [start, end] in seconds, start <= end",
+                         field="metadata.anchors")
+
+
 @dataclass(frozen=True, eq=False)
 class Trajectory:
     """Joint positions of the 9-DOF arm over time.
@@ -77,12 +112,13 @@ class Trajectory:
             _diagnose(times, positions, steps)
         bounds = None
         if self.boundaries is not None:
-            bounds = tuple(sorted(float(b) for b in self.boundaries))
+            bounds = _boundaries(self.boundaries)
             if any(not (times[0] < b < times[-1]) for b in bounds):
                 raise InputError(
                     f"boundaries must lie inside ({times[0]:g}, {times[-1]:g}) s",
                     field="boundaries",
                 )
+        _check_metadata(self.metadata)
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "boundaries", bounds)
