@@ -166,6 +166,32 @@ def test_tuning_is_applied_ungated_recorded_and_undone_by_its_inverse(tmp_path):
     assert angle("0.05") == 0.05 and angle("+2deg") == pytest.approx(np.radians(2))
 
 
+@pytest.mark.parametrize(
+    ("change", "field", "words"),
+    [
+        ({"tempo": 1e9}, "tempo", "outside [1/4, 4]"),  # its rho rounded to 0 in the file
+        ({"tempo": 1e-6}, "tempo", "outside [1/4, 4]"),  # a styled motion lasting days
+        ({"tempo": 3.0}, "tempo", "combined"),  # 3 × the 2 tuned before
+        ({"amplitude": {"arm": 1e3}}, "amplitude", "arm factor 1000"),
+        ({"amplitude": {"arm": 3.0, "all": 2.0}}, "amplitude", "combined"),
+        ({"lean": np.radians(100)}, "lean", "within ±1 rad"),
+    ],
+)
+def test_tuning_beyond_the_caps_is_refused_naming_the_option(change, field, words):
+    t = tune(learn(swing(KEYS), swing([1.2 * k for k in KEYS]), name="s"), tempo=2.0)
+    with pytest.raises(InputError) as e:
+        tune(t, **change)
+    assert e.value.field == field and words in e.value.problem
+    assert tune(t, tempo=2.0).components["tempo"].tuned == 4.0  # up to the cap itself
+
+
+def test_a_lean_without_a_unit_beyond_the_chests_range_is_taken_for_degrees():
+    with pytest.raises(InputError, match="degrees given") as e:
+        angle("3")  # 3 rad is 172°
+    assert e.value.field == "lean"
+    assert angle("-0.5") == -0.5 and angle("3deg") == pytest.approx(np.radians(3))
+
+
 def test_pooled_shrinkage_prior_applies_to_one_pair_too():
     neutral, slower = swing(KEYS), swing([1.5 * k for k in KEYS])
     single = learn(neutral, slower, name="s")

@@ -80,7 +80,8 @@ TRAJECTORY_FILES = (".json", ".csv")
 OPTIONS = {"intensity": "--intensity", "parts": "--parts", "components": "--components",
            "method": "--method", "speed_mode": "--speed-mode", "control_rate": "--control-rate",
            "derate": "--derate", "velocity_limit": "--velocity-limit", "rate": "--rate",
-           "fps": "--fps", "end": "--end"}
+           "fps": "--fps", "end": "--end", "tempo": "--tempo", "amplitude": "--amplitude",
+           "lean": "--lean"}
 """API parameter -> the option that sets it, to name the option in an error."""
 
 

@@ -27,12 +27,21 @@ import numpy as np
 
 from styler.errors import InputError
 from styler.robot.arm import CATEGORIES, JOINTS
+from styler.style import amplitude as amplitude_part
 from styler.style.components.holds import HoldsParams
 from styler.style.components.posture import PostureParams
 from styler.style.components.tempo import TempoParams
 from styler.style.components.texture import TextureParams
-from styler.style.speed import SpeedTemplate
+from styler.style.speed import TEMPO_CAP, SpeedTemplate
 from styler.style.transform import Transform
+
+AMPLITUDE_CAP = amplitude_part.RATIO_CAP
+"""Largest amplitude factor (and inverse) of a group, given or accumulated over tunings: the
+cap of the learned amplitude ratios. The tempo factor is held to the learned TEMPO_CAP."""
+
+MAX_LEAN = 1.0
+"""Largest lean, rad: the chest's whole range of flexion (-0.3 to 0.7 rad); more is no lean the
+arm can make, and a number without a unit that large was surely meant in degrees."""
 
 GROUPS: dict[str, tuple[str, ...]] = {
     **{c: (c,) for c in CATEGORIES},
@@ -51,12 +60,22 @@ def angle(text: str) -> float:
         raise InputError(f"cannot read the angle {text!r}; write e.g. -3deg or 0.05rad",
                          field="lean")
     value = float(m.group(1))
+    if m.group(2) is None and math.isfinite(value) and abs(value) > MAX_LEAN:
+        raise InputError(f"{value:g} is not a plausible lean in radians (degrees given? "
+                         f"write e.g. {value:g}deg)", field="lean")
     return math.radians(value) if m.group(2) == "deg" else value
 
 
-def _factor(value: float, what: str) -> float:
+def _factor(value: float, field: str, cap: float, before: float = 1.0, what: str = "") -> float:
+    """`value` if it and the product with the tunings `before` lie in [1/cap, cap]: beyond,
+    the styled motion is absurd (a tempo of 1e-6 lasts days) or its file unusable."""
+    what = what or field
     if not np.isfinite(value) or value <= 0:
-        raise InputError(f"{what} must be a positive number, not {value:g}", field=what)
+        raise InputError(f"{what} must be a positive number, not {value:g}", field=field)
+    for f, whose in ((value, ""), (value * before, " combined with the other tunings")):
+        if not 1 / cap <= f <= cap:
+            raise InputError(f"{what} factor {f:g}{whose} is outside [1/{cap:g}, {cap:g}]",
+                             field=field)
     return float(value)
 
 
@@ -65,22 +84,25 @@ def tune(transform: Transform, *, tempo: float = 1.0,
          note: str = "") -> Transform:
     """The transform with its pace, group amplitudes and chest lean adjusted (see the module);
     `note` (default: a summary of the change) is appended to its provenance's tuning."""
-    tempo = _factor(tempo, "tempo")
+    components = transform.components
+    tempo = _factor(tempo, "tempo", TEMPO_CAP,
+                    1.0 if components is None else components["tempo"].tuned)
     gains = dict.fromkeys(CATEGORIES, 1.0)
+    before = transform.amplitude_tuned or {}
     for group, f in (amplitude or {}).items():
         if group not in GROUPS:
             raise InputError(f"unknown joint group {group!r}; use {', '.join(GROUPS)}",
                              field="amplitude")
         for c in GROUPS[group]:
-            gains[c] *= _factor(f, f"amplitude {group}")
-    if not np.isfinite(lean):
-        raise InputError("lean must be a finite angle", field="lean")
+            gains[c] *= _factor(f, "amplitude", AMPLITUDE_CAP,
+                                gains[c] * float(before.get(c, 1.0)), f"{group}")
+    if not (np.isfinite(lean) and abs(lean) <= MAX_LEAN):
+        raise InputError(f"lean must be an angle within ±{MAX_LEAN:g} rad "
+                         f"({math.degrees(MAX_LEAN):.0f}deg), not {lean:g}", field="lean")
     e = transform.speed_emotional
     speed_e = SpeedTemplate(e.rho / tempo, e.rate, e.path_length)
-    before = transform.amplitude_tuned or {}
     amp = {c: float(before.get(c, 1.0)) * gains[c] for c in CATEGORIES}
     amp_tuned = None if all(abs(v - 1) < 1e-12 for v in amp.values()) else amp
-    components = transform.components
     if components is not None:
         components = dict(components)
         t = components["tempo"]
@@ -92,6 +114,9 @@ def tune(transform: Transform, *, tempo: float = 1.0,
         pose = components["posture"]
         shift = np.zeros(len(JOINTS)) if pose.tuned is None else pose.tuned.copy()
         shift[JOINTS.index("sternum_flex")] += lean
+        if abs(shift[JOINTS.index("sternum_flex")]) > MAX_LEAN:
+            raise InputError(f"lean {shift[JOINTS.index('sternum_flex')]:g} rad with the "
+                             f"earlier tunings is beyond ±{MAX_LEAN:g} rad", field="lean")
         components["posture"] = PostureParams(pose.offset, None if not np.any(np.abs(shift)
                                                                              > 1e-12) else shift)
     elif lean or tempo != 1:
