@@ -22,7 +22,12 @@ from styler.motion.trajectory import Trajectory
 from styler.resources import emotions_dir
 from styler.robot.arm import JOINTS
 from styler.style.transform import Provenance, Source, learn, style
-from styler.style.transform_file import read_transform, transform_to_dict, write_transform
+from styler.style.transform_file import (
+    read_transform,
+    transform_from_dict,
+    transform_to_dict,
+    write_transform,
+)
 
 
 @settings(max_examples=25, deadline=None)
@@ -152,6 +157,47 @@ def test_transform_round_trip(tmp_path):
     with pytest.raises(InputError, match="elbow") as e:
         read_transform(tmp_path / "bad.json")
     assert e.value.field == "amplitude.neutral"
+
+
+def _edited(doc, path, value):
+    """A deep copy of `doc` with the item at `path` (keys) set to `value` (None: deleted)."""
+    doc = json.loads(json.dumps(doc))
+    *parents, last = path
+    inner = doc
+    for k in parents:
+        inner = inner[k]
+    inner[last] = value
+    return doc
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "field", "words"),
+    [
+        (("amplitude", "ratio", "elbow"), float("nan"), "amplitude.ratio.elbow", "positive"),
+        (("amplitude", "ratio", "elbow"), -3, "amplitude.ratio.elbow", "positive"),
+        (("amplitude", "ratio", "elbow"), 1e9, "amplitude.ratio.elbow", "derived"),
+        (("amplitude", "ratio", "foo"), 1, "amplitude.ratio", "unknown category 'foo'"),
+        (("amplitude", "neutral", "foo"), 1, "amplitude.neutral", "unknown category 'foo'"),
+        (("speed", "duration_ratio"), 0, "speed.duration_ratio", "positive"),
+        (("speed", "duration_ratio"), 7.5, "speed.duration_ratio", "derived"),
+        (("components", "posture", "elbow_flx"), 0.1, "components.posture",
+         "unknown joint 'elbow_flx'"),
+        (("components", "posture", "elbow_flex"), 57, "components.posture.elbow_flex",
+         "degrees given?"),
+        (("components", "unknown"), {}, "components", "unknown component 'unknown'"),
+        (("name",), "", "name", "non-empty"),
+        (("name",), 5, "name", "non-empty"),
+    ],
+)
+def test_every_transform_field_is_checked_not_ignored(path, value, field, words):
+    """Fields the reader derives (the ratios) or does not know are refused when they are
+    wrong, naming them, instead of being loaded silently with no effect."""
+    doc = json.loads((emotions_dir() / "angry.json").read_text())
+    transform_from_dict(doc, "angry.json")  # as shipped: read
+    with pytest.raises(InputError) as e:
+        transform_from_dict(_edited(doc, path, value), "angry.json")
+    assert e.value.source == "angry.json" and e.value.field == field
+    assert words in e.value.problem
 
 
 def test_shipped_components_read_and_write_back_unchanged():

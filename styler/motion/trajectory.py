@@ -36,11 +36,12 @@ def _diagnose(times: np.ndarray, positions: np.ndarray, steps: np.ndarray) -> No
         raise InputError(f"time must strictly increase (frame {k}: {times[k]:g} s)",
                          field="times")
     k, j = np.argwhere(np.abs(positions) > MAX_ABS_ANGLE)[0]
-    raise InputError(
-        f"{positions[k, j]:g} at frame {k} is not a plausible angle in radians "
-        "(degrees given?)",
-        field=JOINTS[j],
-    )
+    raise InputError(not_radians(positions[k, j], f" at frame {k}"), field=JOINTS[j])
+
+
+def not_radians(value: float, where: str = "") -> str:
+    """The problem of an angle beyond MAX_ABS_ANGLE, one wording for every file that has some."""
+    return f"{value:g}{where} is not a plausible angle in radians (degrees given?)"
 
 
 def _number(v: Any) -> bool:

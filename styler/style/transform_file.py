@@ -103,6 +103,10 @@ def _template(doc: Any, source: str, field: str) -> SpeedTemplate:
 def _amplitudes(doc: Any, source: str, field: str) -> dict[str, float]:
     if not isinstance(doc, dict):
         raise InputError("must map categories to numbers", source=source, field=field)
+    unknown = [k for k in doc if k not in CATEGORIES]
+    if unknown:
+        raise InputError(f"unknown category {unknown[0]!r} (use {', '.join(CATEGORIES)})",
+                         source=source, field=field)
     out = {}
     for c in CATEGORIES:
         v = doc.get(c)
@@ -116,6 +120,11 @@ def _components(doc: Any, source: str) -> Components:
     """Every component's params from the "components" object (each stored one is required)."""
     if not isinstance(doc, dict):
         raise InputError("must be an object", source=source, field="components")
+    stored = [name for name, c in REGISTRY.items() if c.stored]
+    unknown = [k for k in doc if k not in stored]
+    if unknown:
+        raise InputError(f"unknown component {unknown[0]!r} (use {', '.join(stored)})",
+                         source=source, field="components")
     out = {}
     for name, c in REGISTRY.items():
         if not c.stored:
@@ -127,9 +136,38 @@ def _components(doc: Any, source: str) -> Components:
     return out
 
 
+def _derived(key: str, value: Any, derived: Any, source: str) -> None:
+    """A field written for the reader but derived on reading (`derived`, a number or a mapping
+    of them): refused unless it says the same, so that editing it is not silently ignored."""
+    field = f"{'speed' if key == 'duration_ratio' else 'amplitude'}.{key}"
+    if isinstance(derived, dict):
+        if not isinstance(value, dict):
+            raise InputError(f"must map {', '.join(derived)} to numbers", source=source,
+                             field=field)
+        odd = [f"unknown category {k!r}" for k in value if k not in derived]
+        odd += [f"{k} missing" for k in derived if k not in value]
+        if odd:
+            raise InputError(f"{odd[0]} (use {', '.join(derived)})", source=source, field=field)
+        pairs = [(f"{field}.{k}", value[k], derived[k]) for k in derived]
+    else:
+        pairs = [(field, value, derived)]
+    of = ("speed.emotional / speed.neutral" if key == "duration_ratio"
+          else "amplitude.emotional / amplitude.neutral")
+    for name, v, d in pairs:
+        if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
+            raise InputError("must be a positive number", source=source, field=name)
+        if abs(v - d) > 1e-6 * max(1.0, abs(d)):
+            raise InputError(f"{v:g} is not {of} ({d:.6g}): it is derived from them, not read "
+                             "(change those, or use styler tune)", source=source, field=name)
+
+
 def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
-    """A transform from its JSON document, validated."""
+    """A transform from its JSON document, validated (the derived ratios, written for the
+    reader, must agree with what they are derived from)."""
     sp, amp = required(doc, "speed", source), required(doc, "amplitude", source)
+    name = required(doc, "name", source)
+    if not isinstance(name, str) or not name.strip():
+        raise InputError("must be a non-empty string", source=source, field="name")
     settings_doc = doc.get("settings", {}).get("segmentation", {})
     comp_doc = doc.get("components")
     components = _components(comp_doc, source) if comp_doc is not None else None
@@ -151,8 +189,8 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
         raise InputError("must list strings", source=source, field="provenance.tuning")
     sources = tuple(Source(s.get("role", ""), s.get("file", ""), s.get("sha256", ""))
                     for s in prov.get("sources", []))
-    return Transform(
-        name=str(required(doc, "name", source)),
+    transform = Transform(
+        name=name,
         description=str(doc.get("description", "")),
         speed_neutral=_template(required(sp, "neutral", source), source, "speed.neutral"),
         speed_emotional=_template(required(sp, "emotional", source), source, "speed.emotional"),
@@ -169,6 +207,11 @@ def transform_from_dict(doc: dict[str, Any], source: str = "") -> Transform:
         amplitude_tuned=(_amplitudes(amp["tuned"], source, "amplitude.tuned")
                          if "tuned" in amp else None),
     )
+    for key, part, derived in (("duration_ratio", sp, transform.duration_ratio),
+                               ("ratio", amp, transform.amplitude_ratio)):
+        if key in part:
+            _derived(key, part[key], derived, source)
+    return transform
 
 
 def read_transform(path: str | Path) -> Transform:

@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Generic, TypeVar
 import numpy as np
 
 from styler.errors import InputError
-from styler.motion.trajectory import Trajectory
+from styler.motion.trajectory import MAX_ABS_ANGLE, Trajectory, not_radians
 from styler.robot.arm import CATEGORIES, JOINTS, Arm, per_joint
 from styler.style.pooling import Shrinkage
 
@@ -184,11 +184,17 @@ def rounded(values: Mapping[str, float] | np.ndarray, names: tuple[str, ...] = J
 
 
 def numbers(doc: Any, names: tuple[str, ...], source: str, field: str,
-            positive: bool = False) -> np.ndarray:
-    """Finite numbers for each name of a mapping (positive ones if asked)."""
+            positive: bool = False, others: tuple[str, ...] | None = None) -> np.ndarray:
+    """Finite numbers for each name of a mapping (positive ones if asked); with `others`, any
+    key neither a name nor one of them is refused (a misspelt joint is not silently ignored)."""
     if not isinstance(doc, dict):
         raise InputError(f"must map {', '.join(names[:2])}, ... to numbers", source=source,
                          field=field)
+    unknown = [] if others is None else [k for k in doc if k not in names and k not in others]
+    if unknown:
+        kind = "joint" if names == JOINTS else "name"
+        raise InputError(f"unknown {kind} {unknown[0]!r} (use {', '.join(names)})",
+                         source=source, field=field)
     out = []
     for k in names:
         v = doc.get(k)
@@ -197,6 +203,16 @@ def numbers(doc: Any, names: tuple[str, ...], source: str, field: str,
                              source=source, field=field)
         out.append(float(v))
     return np.array(out)
+
+
+def angles(doc: Any, source: str, field: str, others: tuple[str, ...] = ()) -> np.ndarray:
+    """An angle per joint (rad) of a mapping with no other keys but `others`; one larger than
+    any joint turns is refused as degrees, as the trajectory files' angles are."""
+    values = numbers(doc, JOINTS, source, field, others=others)
+    for name, v in zip(JOINTS, values, strict=True):
+        if abs(v) > MAX_ABS_ANGLE:
+            raise InputError(not_radians(v), source=source, field=f"{field}.{name}")
+    return values
 
 
 def read_ratio(doc: Any, name: str, source: str, field: str) -> float:

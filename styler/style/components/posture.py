@@ -31,7 +31,7 @@ from styler.style.components.base import (
     Stage,
     Styling,
     Term,
-    numbers,
+    angles,
     rounded,
     weighted_sum,
 )
@@ -136,6 +136,6 @@ class Posture(Component[PostureParams]):
 
     def from_json(self, doc: Any, source: str) -> PostureParams:
         """A number per joint (and optionally "tuned", a number per joint)."""
-        tuned = (numbers(doc["tuned"], JOINTS, source, f"{self.field}.tuned")
+        tuned = (angles(doc["tuned"], source, f"{self.field}.tuned")
                  if isinstance(doc, dict) and "tuned" in doc else None)
-        return PostureParams(numbers(doc, JOINTS, source, self.field), tuned)
+        return PostureParams(angles(doc, source, self.field, others=("tuned",)), tuned)
