@@ -114,6 +114,35 @@ def test_every_bad_option_is_refused_before_any_work(tmp_path, serial_port, no_w
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written
 
 
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_an_output_that_cannot_be_written_is_refused_before_any_work(tmp_path, serial_port,
+                                                                     no_work, capsys):
+    """The error names the option and the path given (not a temporary file), and comes before
+    the work: /proc takes no new file, even from root, whom permission bits do not stop."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "keep.csv").write_text("old")
+    (tmp_path / "d.csv").mkdir()
+    cases = [
+        (["apply", "angry", "knock", "-o", "/proc/x.csv"], "-o: /proc/x.csv: cannot write in"),
+        (["matrix", "-o", "/proc/x.md"], "-o: /proc/x.md: cannot write in /proc"),
+        (["tune", "angry.json", "-o", "/proc/a.json"], "-o: /proc/a.json: cannot write in"),
+        (["apply", "angry", "knock", "-o", tmp_path / "keep.csv" / "x.csv"],
+         "keep.csv is not a folder"),
+        (["apply", "angry", "knock", "-o", tmp_path / "d.csv"], "d.csv: is a folder, not a file"),
+        (["play", "angry", "knock", "--hw", "--port", serial_port, "--log", out],
+         f"--log: {out}: is a folder, not a file"),
+        (["play", "angry", "knock", "--sim", "--record", "/proc/r.gif"],
+         "--record: /proc/r.gif: cannot write in"),
+    ]
+    for argv, words in cases:
+        code, stdout, err = run(argv, capsys)
+        assert code == 2 and err.count("\n") == 1 and words in err, (argv, err)
+        assert ".tmp" not in err and stdout == "", (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.csv", "keep.csv", "out"]
+    assert list(out.iterdir()) == [] and (tmp_path / "keep.csv").read_text() == "old"
+
+
 def test_hw_header_prints_only_once_the_bus_streams(monkeypatch, capsys, tmp_path):
     from hw.bus import BusError
     from hw.stream import Progress

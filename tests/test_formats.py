@@ -211,6 +211,19 @@ def test_shipped_components_read_and_write_back_unchanged():
         assert again["settings"] == doc["settings"], path.name
 
 
+def test_a_failed_write_names_the_file_not_its_temporary(tmp_path):
+    target = tmp_path / "out.csv"
+
+    def fail(f):
+        f.write("half")
+        raise OSError(28, "No space left on device", str(tmp_path / ".out.csv.x.tmp"))
+
+    with pytest.raises(OSError) as e:
+        write_atomic(target, fail)
+    assert e.value.filename == str(target) and e.value.strerror == "No space left on device"
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_atomic_write_leaves_nothing_on_failure(tmp_path):
     target = tmp_path / "out.csv"
     target.write_text("old")

@@ -11,7 +11,6 @@ import os
 import stat
 import sys
 import time
-from pathlib import Path
 from typing import TextIO
 
 import numpy as np
@@ -22,6 +21,7 @@ from hw.stream import Progress, Refused, StreamResult
 from styler.errors import InputError
 from styler.library.prepare import Prepared
 from styler.library.repair import format_repair
+from styler.motion.files import check_output
 from styler.physics.check import format_report
 from styler.robot.arm import JOINTS
 from styler.runtime import play
@@ -118,9 +118,8 @@ def check_hw_options(port: str | None, baud: int | None = None, config: str | No
     if not os.access(path, os.R_OK | os.W_OK):
         raise InputError("cannot open the serial port: permission denied (on Linux, add "
                          "yourself to the dialout group)", source=where)
-    if log is not None and not Path(log).parent.is_dir():
-        raise InputError(f"folder {Path(log).parent} does not exist", source="--log",
-                         field=log)
+    if log is not None:
+        check_output(log, "--log")
     return path
 
 

@@ -86,17 +86,16 @@ OPTIONS = {"intensity": "--intensity", "parts": "--parts", "components": "--comp
 
 
 def _output(path: str | None, option: str = "-o", suffixes: Sequence[str] = ()) -> None:
-    """Check an output file before any work: its extension and its folder."""
+    """Check an output file before any work: its extension, and that it can be written."""
     if path is None:
         return
     p = Path(path)
     if suffixes and p.suffix.lower() not in suffixes:
         raise InputError(f"cannot write {p.suffix or 'a file without an extension'}; use "
                          f"{' or '.join(suffixes)}", source=option, field=str(path))
-    if p.is_dir():
-        raise InputError("is a folder, not a file", source=option, field=str(path))
-    if not p.parent.is_dir():
-        raise InputError(f"folder {p.parent} does not exist", source=option, field=str(path))
+    from styler.motion.files import check_output
+
+    check_output(path, option)
 
 
 def _positive(value: float | None, option: str, unit: str) -> None:
@@ -528,6 +527,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if not (args.sim or args.hw):
         raise InputError("say what to drive: --sim (MuJoCo) or --hw (the servos)",
                          field="serve")
+    _output(args.log, "--log")
     return serve(sim=args.sim, port=args.port, config=args.config, baud=args.baud,
                  rate=args.rate, http_host=args.http_host, http_port=args.http_port,
                  log=args.log, idle=not args.no_idle,

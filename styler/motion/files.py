@@ -12,13 +12,14 @@ Transform files are styler.style.transform_file.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,25 +33,59 @@ TRAJECTORY_FORMAT = "styler.trajectory"
 VERSION = 1
 """Version of the trajectory schema."""
 
-def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str) -> Path:
-    """Write text to `path` through a temporary file in the same folder, then rename.
+def check_output(path: str | Path, option: str | None = None) -> Path:
+    """Raise InputError naming `option` and the path as given unless a file can be written at
+    `path` (not a folder, in a folder that exists and takes a new file: tried, as root passes
+    any permission bits); for commands to check before their work, not after it."""
+    p = Path(path)
+    where = {"source": option, "field": str(path)} if option else {"source": str(path)}
+    if p.is_dir():
+        raise InputError("is a folder, not a file", **where)
+    if not p.parent.exists():
+        raise InputError(f"folder {p.parent} does not exist", **where)
+    if not p.parent.is_dir():
+        raise InputError(f"{p.parent} is not a folder", **where)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except OSError as e:
+        raise InputError(f"cannot write in {p.parent}: {(e.strerror or str(e)).lower()}",
+                         **where) from None
+    os.close(fd)
+    os.unlink(probe)
+    return p
 
-    A failure leaves the previous file (or no file) in place, never a half-written one.
-    """
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """A temporary file beside `path` for the block to write, renamed onto `path` when it ends
+    well and removed when not: a failure leaves the previous file (or none), never half of one.
+    An OSError names `path`, not the temporary file the user never gave."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from None
+    os.close(fd)
+    tmp = Path(name)
     try:
         os.chmod(tmp, file_mode())  # mkstemp makes it private; a written file is not
-        with os.fdopen(fd, "w", newline="") as f:
-            if isinstance(write, str):
-                f.write(write)
-            else:
-                write(f)
+        yield tmp
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str) -> Path:
+    """Write text to `path` through a temporary file in the same folder, then rename."""
+    path = Path(path)
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
+        if isinstance(write, str):
+            f.write(write)
+        else:
+            write(f)
     return path
 
 

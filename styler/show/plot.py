@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -87,19 +85,14 @@ def pyplot():
 
 def save_figure(fig, path: str | Path) -> Path:
     """Save a Matplotlib figure as PNG through a temporary file, then rename; closes it."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from styler.motion.files import file_mode
+    from styler.motion.files import atomic_path
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, file_mode())
+    path = Path(path)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
         pyplot().close(fig)
-        Path(tmp).unlink(missing_ok=True)
     return path
 
 

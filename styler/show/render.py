@@ -154,8 +154,9 @@ def check_output(path: str | Path, fps: float = 30.0) -> None:
             f"{', '.join(FORMATS)}",
             source=str(path),
         )
-    if not path.parent.is_dir():
-        raise InputError(f"folder {path.parent} does not exist", source=str(path))
+    from styler.motion.files import check_output as check_writable
+
+    check_writable(path)
     _check_fps(fps)
     if kind == ".gif" and fps > MAX_GIF_FPS:
         raise InputError(f"{fps:g} is too fast for a GIF (at most {MAX_GIF_FPS:g})", field="fps")
