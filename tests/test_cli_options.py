@@ -337,3 +337,31 @@ def test_fix_shows_its_progress_bar_through_every_repair_check(tmp_path, capsys)
     code, out, err = run(["check", "neutral", fast, "--fix", "--no-sim", "--json"], capsys)
     doc = json.loads(out)
     assert code == 0 and doc["repair"]["slowdown"] > 1.0 and err == "", err
+
+
+def test_every_evaluation_variant_can_be_named(tmp_path, monkeypatch, capsys):
+    """Some variant names hold commas: --variants takes ';', the option repeated, and the old
+    comma list wherever it reads one way only (which the names make always)."""
+    import styler.library.evaluate as evaluate
+
+    chosen = []
+    monkeypatch.setattr(evaluate, "run", lambda data, variants: chosen.append(list(variants))
+                        or [])
+    names = list(evaluate.VARIANTS)
+    assert any("," in n for n in names)
+    for i, name in enumerate(names):
+        other = names[i - 1]
+        both = [other, name]
+        for argv, expected in ((["--variants", name], [name]),
+                               (["--variants", f"{other}; {name}"], both),
+                               (["--variants", other, "--variants", name], both),
+                               (["--variants", f"{other},{name}".replace(", ", ",")], both)):
+            code, _, err = run(["evaluate", "--data", tmp_path, *argv], capsys)
+            assert code == 2 and "no neutral/emotional take pairs" in err, (argv, err)
+            assert chosen.pop() == expected, argv
+    code, _, err = run(["evaluate", "--data", tmp_path], capsys)
+    assert chosen.pop() == names  # all by default
+    code, _, err = run(["evaluate", "--data", tmp_path, "--variants", "paper, pooled, nosuch"],
+                       capsys)
+    assert code == 2 and "unknown variant 'nosuch'" in err and "default, pooled;" in err
+    assert chosen == []

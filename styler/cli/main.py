@@ -64,15 +64,40 @@ def _parts(text: str) -> tuple[str, ...]:
 
 
 def _variants(text: str) -> dict[str, dict]:
+    """The variants named by one --variants: all, or names separated by ';' or by ','.
+    Some names hold commas ("default, pooled"), so a comma list is read as the one way it
+    splits into names (no name is a comma list of others, so it is never ambiguous)."""
     from styler.library.evaluate import VARIANTS
 
-    if text == "all":
+    if text.strip() == "all":
         return VARIANTS
-    unknown = [v for v in _parts(text) if v not in VARIANTS]
-    if unknown:
-        raise argparse.ArgumentTypeError(f"unknown variant {unknown[0]!r}; use all or "
-                                         f"{', '.join(VARIANTS)}")
-    return {name: VARIANTS[name] for name in _parts(text)}
+    names = [n for part in text.split(";") if part.strip() for n in _split_names(part, VARIANTS)]
+    if not names:
+        raise argparse.ArgumentTypeError("name at least one variant, or all")
+    return {name: VARIANTS[name] for name in names}
+
+
+def _split_names(text: str, known: Sequence[str]) -> list[str]:
+    """`text` split at commas into names of `known` (a name may hold commas itself)."""
+    tokens = [t.strip() for t in text.split(",") if t.strip()]
+    parses: dict[int, list[list[str]]] = {len(tokens): [[]]}  # from token i on: its splits
+    for i in range(len(tokens) - 1, -1, -1):
+        parses[i] = [[name, *rest] for j in range(i + 1, len(tokens) + 1)
+                     if (name := ", ".join(tokens[i:j])) in known for rest in parses[j]][:2]
+    if len(parses[0]) == 1:
+        return parses[0][0]
+    choices = "; ".join(known)
+    if parses[0]:
+        raise argparse.ArgumentTypeError(f"{text.strip()!r} names variants more than one way; "
+                                         f"separate them with ';' (variants: {choices})")
+    reached = {0}  # where the names read from the start can end: the unknown one begins after
+    for i in range(len(tokens)):
+        if i in reached:
+            reached |= {j for j in range(i + 1, len(tokens) + 1)
+                        if ", ".join(tokens[i:j]) in known}
+    unknown = ", ".join(tokens[max(reached):])
+    raise argparse.ArgumentTypeError(f"unknown variant {unknown!r}; use all or names "
+                                     f"separated by ';': {choices}")
 
 
 TRAJECTORY_FILES = (".json", ".csv")
@@ -469,7 +494,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     data = _folder(args.data, "--data")
     _output(args.output, "-o", (".md",))
-    cases = evaluate.run(data, variants=args.variants)
+    variants = ({name: v for chosen in args.variants for name, v in chosen.items()}
+                if args.variants else evaluate.VARIANTS)
+    cases = evaluate.run(data, variants=variants)
     if not cases:
         raise InputError("no neutral/emotional take pairs found (dataset-N_CONTENT_STYLE_TAKE.bvh)",
                          source=str(data))
@@ -672,9 +699,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output",
                    help="write the report as Markdown and its figure as PNG beside it "
                    "(e.g. docs/validation.md)")
-    p.add_argument("--variants", default="all", type=_variants,
-                   help="comma-separated variants to compare (default all: paper, "
-                   "paper+COMPONENT for each component, default)")
+    p.add_argument("--variants", action="append", type=_variants, default=None,
+                   metavar="NAMES",
+                   help="variants to compare, separated by ';' (some names hold commas: "
+                   "--variants 'default; default, pooled'), by ',' where that reads one way "
+                   "only, or the option repeated (default all: paper, paper+COMPONENT for "
+                   "each component, default, and the pooled, nested and new-action ones)")
 
     p = command("matrix", "check every gesture × emotion at intensities 0.5, 1 and 1.5",
                 cmd_matrix)
