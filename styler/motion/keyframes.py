@@ -125,13 +125,9 @@ def load_gesture(path: str | Path, arm: Arm | None = None) -> Trajectory:
 def read_gesture_spec(path: str | Path, arm: Arm | None = None) -> GestureSpec:
     """Read and validate a gesture file into a GestureSpec."""
     source = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        problem = f"cannot read gesture file: {exc.strerror or exc}"
-        raise InputError(problem, source=source) from None
-    except UnicodeDecodeError:
-        raise InputError("not a UTF-8 text file", source=source) from None
+    from styler.motion.files import read_text
+
+    text = read_text(Path(path))
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
