@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from numbers import Real
 from typing import Any
 
 import numpy as np
@@ -45,7 +46,8 @@ def not_radians(value: float, where: str = "") -> str:
 
 
 def _number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+    """A finite real number (NumPy's too), not a bool."""
+    return isinstance(v, Real) and not isinstance(v, bool | np.bool_) and bool(np.isfinite(v))
 
 
 def _boundaries(values: Any) -> tuple[float, ...]:
