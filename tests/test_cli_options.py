@@ -96,6 +96,8 @@ def bad_options(tmp: Path, port: str):
          "1000] Hz"),
         (["plot", "angry", "knock", "-o", tmp / "p.png", "--joints", "knee"], "--joints",
          "knee"),
+        (["plot", "angry", "knock", "-o", tmp / "p.png", "--joints", ","], "--joints",
+         "at least one joint"),
         (["matrix", "-o", tmp / "no" / "library.md"], "-o", "does not exist"),
         (["matrix", "--workers", "0"], "--workers", "at least 1"),
         (["evaluate", "--data", tmp, "-o", tmp / "validation.png"], "-o", ".md"),
@@ -117,6 +119,35 @@ def test_every_bad_option_is_refused_before_any_work(tmp_path, serial_port, no_w
         assert option in err and problem in err, (argv, err)
         assert "Traceback" not in err and out == "", (argv, out)
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc")
+def test_an_output_that_cannot_be_written_is_refused_before_any_work(tmp_path, serial_port,
+                                                                     no_work, capsys):
+    """The error names the option and the path given (not a temporary file), and comes before
+    the work: /proc takes no new file, even from root, whom permission bits do not stop."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (tmp_path / "keep.csv").write_text("old")
+    (tmp_path / "d.csv").mkdir()
+    cases = [
+        (["apply", "angry", "knock", "-o", "/proc/x.csv"], "-o: /proc/x.csv: cannot write in"),
+        (["matrix", "-o", "/proc/x.md"], "-o: /proc/x.md: cannot write in /proc"),
+        (["tune", "angry.json", "-o", "/proc/a.json"], "-o: /proc/a.json: cannot write in"),
+        (["apply", "angry", "knock", "-o", tmp_path / "keep.csv" / "x.csv"],
+         "keep.csv is not a folder"),
+        (["apply", "angry", "knock", "-o", tmp_path / "d.csv"], "d.csv: is a folder, not a file"),
+        (["play", "angry", "knock", "--hw", "--port", serial_port, "--log", out],
+         f"--log: {out}: is a folder, not a file"),
+        (["play", "angry", "knock", "--sim", "--record", "/proc/r.gif"],
+         "--record: /proc/r.gif: cannot write in"),
+    ]
+    for argv, words in cases:
+        code, stdout, err = run(argv, capsys)
+        assert code == 2 and err.count("\n") == 1 and words in err, (argv, err)
+        assert ".tmp" not in err and stdout == "", (argv, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.csv", "keep.csv", "out"]
+    assert list(out.iterdir()) == [] and (tmp_path / "keep.csv").read_text() == "old"
 
 
 def test_hw_header_prints_only_once_the_bus_streams(monkeypatch, capsys, tmp_path):
@@ -326,3 +357,31 @@ def test_ctrl_c_while_the_options_are_parsed_is_a_stated_interruption(monkeypatc
     monkeypatch.setattr(cli, "build_parser", interrupted)
     code, out, err = run(["list"], capsys)
     assert (code, out, err) == (130, "", "styler: interrupted\n")
+
+
+def test_every_evaluation_variant_can_be_named(tmp_path, monkeypatch, capsys):
+    """Some variant names hold commas: --variants takes ';', the option repeated, and the old
+    comma list wherever it reads one way only (which the names make always)."""
+    import styler.library.evaluate as evaluate
+
+    chosen = []
+    monkeypatch.setattr(evaluate, "run", lambda data, variants: chosen.append(list(variants))
+                        or [])
+    names = list(evaluate.VARIANTS)
+    assert any("," in n for n in names)
+    for i, name in enumerate(names):
+        other = names[i - 1]
+        both = [other, name]
+        for argv, expected in ((["--variants", name], [name]),
+                               (["--variants", f"{other}; {name}"], both),
+                               (["--variants", other, "--variants", name], both),
+                               (["--variants", f"{other},{name}".replace(", ", ",")], both)):
+            code, _, err = run(["evaluate", "--data", tmp_path, *argv], capsys)
+            assert code == 2 and "no neutral/emotional take pairs" in err, (argv, err)
+            assert chosen.pop() == expected, argv
+    code, _, err = run(["evaluate", "--data", tmp_path], capsys)
+    assert chosen.pop() == names  # all by default
+    code, _, err = run(["evaluate", "--data", tmp_path, "--variants", "paper, pooled, nosuch"],
+                       capsys)
+    assert code == 2 and "unknown variant 'nosuch'" in err and "default, pooled;" in err
+    assert chosen == []

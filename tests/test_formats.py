@@ -22,7 +22,12 @@ from styler.motion.trajectory import Trajectory
 from styler.resources import emotions_dir
 from styler.robot.arm import JOINTS
 from styler.style.transform import Provenance, Source, learn, style
-from styler.style.transform_file import read_transform, transform_to_dict, write_transform
+from styler.style.transform_file import (
+    read_transform,
+    transform_from_dict,
+    transform_to_dict,
+    write_transform,
+)
 
 
 @settings(max_examples=25, deadline=None)
@@ -56,6 +61,9 @@ def test_csv_header_and_column_order(tmp_path):
          "wrist_dev"),
         ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,x" + ",0" * 8 + "\n", "line 3"),
         ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n0" + ",0" * 9 + "\n", "increase"),
+        # the last row cut short (was StopIteration); the line counts comments too
+        ("# c\ntime," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,0.5\n", "line 4: 2 values"),
+        ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1" + ",0" * 10 + "\n", "line 3"),
     ],
 )
 def test_bad_csv(text, match):
@@ -83,6 +91,33 @@ def test_bad_json(tmp_path):
     bad = {**doc, "positions": [[0.0] * 9, [float("nan")] * 9, *doc["positions"][2:]]}
     with pytest.raises(InputError, match="non-finite"):
         trajectory_from_dict(json.loads(json.dumps(bad)), "x.json")
+
+
+def test_binary_file_is_named_not_a_traceback(tmp_path):
+    for name in ("bin.csv", "bin.json"):
+        (tmp_path / name).write_bytes(b"\xff\xfetime\n")
+        with pytest.raises(InputError, match="not a UTF-8 text file") as e:
+            read_trajectory(tmp_path / name)
+        assert e.value.source == str(tmp_path / name)
+
+
+@pytest.mark.parametrize(
+    ("change", "field"),
+    [
+        ({"boundaries": "x"}, "boundaries"),
+        ({"boundaries": [0.5, "x"]}, "boundaries"),
+        ({"metadata": 5}, "metadata"),
+        ({"metadata": {"markers": "junk"}}, "metadata.markers"),
+        ({"metadata": {"markers": [["contact"]]}}, "metadata.markers"),
+        ({"metadata": {"anchors": [[0.5, "x"]]}}, "metadata.anchors"),
+        ({"metadata": {"anchors": [[1.0, 0.5]]}}, "metadata.anchors"),
+    ],
+)
+def test_bad_boundaries_and_metadata_name_the_field(change, field):
+    doc = trajectory_to_dict(swing()) | change
+    with pytest.raises(InputError) as e:
+        trajectory_from_dict(json.loads(json.dumps(doc)), "x.json")
+    assert e.value.source == "x.json" and e.value.field == field
 
 
 def test_transform_round_trip(tmp_path):
@@ -124,6 +159,47 @@ def test_transform_round_trip(tmp_path):
     assert e.value.field == "amplitude.neutral"
 
 
+def _edited(doc, path, value):
+    """A deep copy of `doc` with the item at `path` (keys) set to `value` (None: deleted)."""
+    doc = json.loads(json.dumps(doc))
+    *parents, last = path
+    inner = doc
+    for k in parents:
+        inner = inner[k]
+    inner[last] = value
+    return doc
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "field", "words"),
+    [
+        (("amplitude", "ratio", "elbow"), float("nan"), "amplitude.ratio.elbow", "positive"),
+        (("amplitude", "ratio", "elbow"), -3, "amplitude.ratio.elbow", "positive"),
+        (("amplitude", "ratio", "elbow"), 1e9, "amplitude.ratio.elbow", "derived"),
+        (("amplitude", "ratio", "foo"), 1, "amplitude.ratio", "unknown category 'foo'"),
+        (("amplitude", "neutral", "foo"), 1, "amplitude.neutral", "unknown category 'foo'"),
+        (("speed", "duration_ratio"), 0, "speed.duration_ratio", "positive"),
+        (("speed", "duration_ratio"), 7.5, "speed.duration_ratio", "derived"),
+        (("components", "posture", "elbow_flx"), 0.1, "components.posture",
+         "unknown joint 'elbow_flx'"),
+        (("components", "posture", "elbow_flex"), 57, "components.posture.elbow_flex",
+         "degrees given?"),
+        (("components", "unknown"), {}, "components", "unknown component 'unknown'"),
+        (("name",), "", "name", "non-empty"),
+        (("name",), 5, "name", "non-empty"),
+    ],
+)
+def test_every_transform_field_is_checked_not_ignored(path, value, field, words):
+    """Fields the reader derives (the ratios) or does not know are refused when they are
+    wrong, naming them, instead of being loaded silently with no effect."""
+    doc = json.loads((emotions_dir() / "angry.json").read_text())
+    transform_from_dict(doc, "angry.json")  # as shipped: read
+    with pytest.raises(InputError) as e:
+        transform_from_dict(_edited(doc, path, value), "angry.json")
+    assert e.value.source == "angry.json" and e.value.field == field
+    assert words in e.value.problem
+
+
 def test_shipped_components_read_and_write_back_unchanged():
     """Every component's object (keys, fields, rounding, order) survives a read and a write."""
     for path in sorted(emotions_dir().glob("*.json")):
@@ -133,6 +209,19 @@ def test_shipped_components_read_and_write_back_unchanged():
         again = transform_to_dict(read_transform(path))
         assert json.dumps(again["components"]) == json.dumps(doc["components"]), path.name
         assert again["settings"] == doc["settings"], path.name
+
+
+def test_a_failed_write_names_the_file_not_its_temporary(tmp_path):
+    target = tmp_path / "out.csv"
+
+    def fail(f):
+        f.write("half")
+        raise OSError(28, "No space left on device", str(tmp_path / ".out.csv.x.tmp"))
+
+    with pytest.raises(OSError) as e:
+        write_atomic(target, fail)
+    assert e.value.filename == str(target) and e.value.strerror == "No space left on device"
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_atomic_write_leaves_nothing_on_failure(tmp_path):

@@ -64,15 +64,40 @@ def _parts(text: str) -> tuple[str, ...]:
 
 
 def _variants(text: str) -> dict[str, dict]:
+    """The variants named by one --variants: all, or names separated by ';' or by ','.
+    Some names hold commas ("default, pooled"), so a comma list is read as the one way it
+    splits into names (no name is a comma list of others, so it is never ambiguous)."""
     from styler.library.evaluate import VARIANTS
 
-    if text == "all":
+    if text.strip() == "all":
         return VARIANTS
-    unknown = [v for v in _parts(text) if v not in VARIANTS]
-    if unknown:
-        raise argparse.ArgumentTypeError(f"unknown variant {unknown[0]!r}; use all or "
-                                         f"{', '.join(VARIANTS)}")
-    return {name: VARIANTS[name] for name in _parts(text)}
+    names = [n for part in text.split(";") if part.strip() for n in _split_names(part, VARIANTS)]
+    if not names:
+        raise argparse.ArgumentTypeError("name at least one variant, or all")
+    return {name: VARIANTS[name] for name in names}
+
+
+def _split_names(text: str, known: Sequence[str]) -> list[str]:
+    """`text` split at commas into names of `known` (a name may hold commas itself)."""
+    tokens = [t.strip() for t in text.split(",") if t.strip()]
+    parses: dict[int, list[list[str]]] = {len(tokens): [[]]}  # from token i on: its splits
+    for i in range(len(tokens) - 1, -1, -1):
+        parses[i] = [[name, *rest] for j in range(i + 1, len(tokens) + 1)
+                     if (name := ", ".join(tokens[i:j])) in known for rest in parses[j]][:2]
+    if len(parses[0]) == 1:
+        return parses[0][0]
+    choices = "; ".join(known)
+    if parses[0]:
+        raise argparse.ArgumentTypeError(f"{text.strip()!r} names variants more than one way; "
+                                         f"separate them with ';' (variants: {choices})")
+    reached = {0}  # where the names read from the start can end: the unknown one begins after
+    for i in range(len(tokens)):
+        if i in reached:
+            reached |= {j for j in range(i + 1, len(tokens) + 1)
+                        if ", ".join(tokens[i:j]) in known}
+    unknown = ", ".join(tokens[max(reached):])
+    raise argparse.ArgumentTypeError(f"unknown variant {unknown!r}; use all or names "
+                                     f"separated by ';': {choices}")
 
 
 TRAJECTORY_FILES = (".json", ".csv")
@@ -80,22 +105,22 @@ TRAJECTORY_FILES = (".json", ".csv")
 OPTIONS = {"intensity": "--intensity", "parts": "--parts", "components": "--components",
            "method": "--method", "speed_mode": "--speed-mode", "control_rate": "--control-rate",
            "derate": "--derate", "velocity_limit": "--velocity-limit", "rate": "--rate",
-           "fps": "--fps", "end": "--end"}
+           "fps": "--fps", "end": "--end", "tempo": "--tempo", "amplitude": "--amplitude",
+           "lean": "--lean"}
 """API parameter -> the option that sets it, to name the option in an error."""
 
 
 def _output(path: str | None, option: str = "-o", suffixes: Sequence[str] = ()) -> None:
-    """Check an output file before any work: its extension and its folder."""
+    """Check an output file before any work: its extension, and that it can be written."""
     if path is None:
         return
     p = Path(path)
     if suffixes and p.suffix.lower() not in suffixes:
         raise InputError(f"cannot write {p.suffix or 'a file without an extension'}; use "
                          f"{' or '.join(suffixes)}", source=option, field=str(path))
-    if p.is_dir():
-        raise InputError("is a folder, not a file", source=option, field=str(path))
-    if not p.parent.is_dir():
-        raise InputError(f"folder {p.parent} does not exist", source=option, field=str(path))
+    from styler.motion.files import check_output
+
+    check_output(path, option)
 
 
 def _positive(value: float | None, option: str, unit: str) -> None:
@@ -272,6 +297,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
     _output(args.output, "-o", (".png",))
     unknown = [j for j in args.joints if j not in JOINTS]
+    if not args.joints:
+        raise InputError(f"name at least one joint, from {', '.join(JOINTS)}",
+                         source="--joints")
     if unknown:
         raise InputError(f"unknown joint {unknown[0]!r}; use {', '.join(JOINTS)}",
                          source="--joints")
@@ -472,7 +500,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     data = _folder(args.data, "--data")
     _output(args.output, "-o", (".md",))
-    cases = evaluate.run(data, variants=args.variants)
+    variants = ({name: v for chosen in args.variants for name, v in chosen.items()}
+                if args.variants else evaluate.VARIANTS)
+    cases = evaluate.run(data, variants=variants)
     if not cases:
         raise InputError("no neutral/emotional take pairs found (dataset-N_CONTENT_STYLE_TAKE.bvh)",
                          source=str(data))
@@ -530,6 +560,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if not (args.sim or args.hw):
         raise InputError("say what to drive: --sim (MuJoCo) or --hw (the servos)",
                          field="serve")
+    _output(args.log, "--log")
     return serve(sim=args.sim, port=args.port, config=args.config, baud=args.baud,
                  rate=args.rate, http_host=args.http_host, http_port=args.http_port,
                  log=args.log, idle=not args.no_idle,
@@ -674,9 +705,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output",
                    help="write the report as Markdown and its figure as PNG beside it "
                    "(e.g. docs/validation.md)")
-    p.add_argument("--variants", default="all", type=_variants,
-                   help="comma-separated variants to compare (default all: paper, "
-                   "paper+COMPONENT for each component, default)")
+    p.add_argument("--variants", action="append", type=_variants, default=None,
+                   metavar="NAMES",
+                   help="variants to compare, separated by ';' (some names hold commas: "
+                   "--variants 'default; default, pooled'), by ',' where that reads one way "
+                   "only, or the option repeated (default all: paper, paper+COMPONENT for "
+                   "each component, default, and the pooled, nested and new-action ones)")
 
     p = command("matrix", "check every gesture × emotion at intensities 0.5, 1 and 1.5",
                 cmd_matrix)

@@ -12,13 +12,14 @@ Transform files are styler.style.transform_file.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
 import json
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -32,25 +33,59 @@ TRAJECTORY_FORMAT = "styler.trajectory"
 VERSION = 1
 """Version of the trajectory schema."""
 
-def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str) -> Path:
-    """Write text to `path` through a temporary file in the same folder, then rename.
+def check_output(path: str | Path, option: str | None = None) -> Path:
+    """Raise InputError naming `option` and the path as given unless a file can be written at
+    `path` (not a folder, in a folder that exists and takes a new file: tried, as root passes
+    any permission bits); for commands to check before their work, not after it."""
+    p = Path(path)
+    where = {"source": option, "field": str(path)} if option else {"source": str(path)}
+    if p.is_dir():
+        raise InputError("is a folder, not a file", **where)
+    if not p.parent.exists():
+        raise InputError(f"folder {p.parent} does not exist", **where)
+    if not p.parent.is_dir():
+        raise InputError(f"{p.parent} is not a folder", **where)
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except OSError as e:
+        raise InputError(f"cannot write in {p.parent}: {(e.strerror or str(e)).lower()}",
+                         **where) from None
+    os.close(fd)
+    os.unlink(probe)
+    return p
 
-    A failure leaves the previous file (or no file) in place, never a half-written one.
-    """
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """A temporary file beside `path` for the block to write, renamed onto `path` when it ends
+    well and removed when not: a failure leaves the previous file (or none), never half of one.
+    An OSError names `path`, not the temporary file the user never gave."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from None
+    os.close(fd)
+    tmp = Path(name)
     try:
         os.chmod(tmp, file_mode())  # mkstemp makes it private; a written file is not
-        with os.fdopen(fd, "w", newline="") as f:
-            if isinstance(write, str):
-                f.write(write)
-            else:
-                write(f)
+        yield tmp
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    except OSError as e:
+        raise OSError(e.errno, e.strerror, str(path)) from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_atomic(path: str | Path, write: Callable[[io.TextIOBase], None] | str) -> Path:
+    """Write text to `path` through a temporary file in the same folder, then rename."""
+    path = Path(path)
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as f:
+        if isinstance(write, str):
+            f.write(write)
+        else:
+            write(f)
     return path
 
 
@@ -66,14 +101,25 @@ def sha256_file(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def read_text(path: Path) -> str:
+    """The UTF-8 text of an input file, or InputError naming it (missing, unreadable, binary)."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("file not found", source=str(path)) from None
+    except OSError as e:
+        raise InputError(f"cannot read: {e.strerror or e}", source=str(path)) from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"not a UTF-8 text file (byte {e.start})", source=str(path)) from None
+
+
 def read_document(path: Path, expected: str, versions: tuple[int, ...] = (VERSION,)
                   ) -> dict[str, Any]:
     """A versioned JSON document of format `expected`, or InputError naming the file."""
+    text = read_text(path)
     try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputError("file not found", source=str(path)) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        doc = json.loads(text)
+    except json.JSONDecodeError as e:
         raise InputError(f"not valid JSON ({e})", source=str(path)) from None
     if not isinstance(doc, dict) or doc.get("format") != expected:
         raise InputError(f"not a {expected} file (\"format\" should be {expected!r})",
@@ -124,8 +170,9 @@ def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
                          source=source, field="positions")
     positions = _reorder(list(joints), positions, source, "joints")
     try:
+        metadata = doc.get("metadata")
         return Trajectory(times, positions, boundaries=doc.get("boundaries"),
-                          metadata=doc.get("metadata") or {})
+                          metadata={} if metadata is None else metadata)
     except InputError as e:
         raise e.at(source) from None
 
@@ -153,33 +200,29 @@ def trajectory_to_csv(traj: Trajectory, f: io.TextIOBase) -> None:
 
 def trajectory_from_csv(text: str, source: str = "") -> Trajectory:
     """A trajectory from CSV text with header `time,<the 9 joint names>`."""
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+    numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
         raise InputError("empty file", source=source)
-    rows = list(csv.reader(lines))
+    rows = list(csv.reader(ln for _, ln in numbered))
     header = [h.strip() for h in rows[0]]
     if not header or header[0] != "time":
         raise InputError("first column must be 'time'", source=source, field="header")
-    try:
-        data = np.array([[float(v) for v in r] for r in rows[1:]], dtype=float)
-    except ValueError as e:
-        line = next(i for i, r in enumerate(rows[1:], start=2) if not _numeric(r))
-        raise InputError(f"line {line}: {e}", source=source) from None
-    if data.ndim != 2 or data.shape[1] != len(header):
-        raise InputError(f"every row needs {len(header)} values", source=source)
+    values = []
+    for (line, _), row in zip(numbered[1:], rows[1:], strict=True):
+        if len(row) != len(header):  # a short last row: the file was cut off
+            raise InputError(f"line {line}: {len(row)} values, the header has {len(header)}",
+                             source=source)
+        try:
+            values.append([float(v) for v in row])
+        except ValueError as e:
+            raise InputError(f"line {line}: {e}", source=source) from None
+    data = np.array(values, dtype=float).reshape(len(values), len(header))
     positions = _reorder(header[1:], data[:, 1:], source, "header")
     try:
         return Trajectory(data[:, 0], positions)
     except InputError as e:
         raise e.at(source) from None
-
-
-def _numeric(row: list[str]) -> bool:
-    try:
-        [float(v) for v in row]
-    except ValueError:
-        return False
-    return True
 
 
 def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
@@ -195,7 +238,7 @@ def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
     if suffix == ".json":
         traj = trajectory_from_dict(read_document(path, TRAJECTORY_FORMAT), str(path))
     elif suffix == ".csv":
-        traj = trajectory_from_csv(path.read_text(), str(path))
+        traj = trajectory_from_csv(read_text(path), str(path))
     else:
         raise InputError(f"unknown extension {suffix!r}; use .json, .csv or .bvh",
                          source=str(path))

@@ -6,6 +6,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from numbers import Real
 from typing import Any
 
 import numpy as np
@@ -64,11 +65,48 @@ def _diagnose(times: np.ndarray, positions: np.ndarray, steps: np.ndarray) -> No
         raise InputError(f"time must strictly increase (frame {k}: {times[k]:g} s)",
                          field="times")
     k, j = np.argwhere(np.abs(positions) > MAX_ABS_ANGLE)[0]
-    raise InputError(
-        f"{positions[k, j]:g} at frame {k} is not a plausible angle in radians "
-        "(degrees given?)",
-        field=JOINTS[j],
-    )
+    raise InputError(not_radians(positions[k, j], f" at frame {k}"), field=JOINTS[j])
+
+
+def not_radians(value: float, where: str = "") -> str:
+    """The problem of an angle beyond MAX_ABS_ANGLE, one wording for every file that has some."""
+    return f"{value:g}{where} is not a plausible angle in radians (degrees given?)"
+
+
+def _number(v: Any) -> bool:
+    """A finite real number (NumPy's too), not a bool."""
+    return isinstance(v, Real) and not isinstance(v, bool | np.bool_) and bool(np.isfinite(v))
+
+
+def _boundaries(values: Any) -> tuple[float, ...]:
+    """Sorted boundary times from a list of numbers, else InputError naming the field."""
+    if isinstance(values, str | bytes | Mapping) or not hasattr(values, "__iter__"):
+        raise InputError("must be a list of times in seconds", field="boundaries")
+    values = list(values)
+    try:
+        bounds = [float(b) for b in values]
+    except (TypeError, ValueError):
+        bounds = []
+    if len(bounds) != len(values) or not all(np.isfinite(bounds)):
+        raise InputError("must be a list of times in seconds", field="boundaries")
+    return tuple(sorted(bounds))
+
+
+def _check_metadata(metadata: Any) -> None:
+    """Refuse metadata styling would trip on later: not an object, or `markers` / `anchors`
+    that are not lists of [name, t] / [start, end] (seconds), naming the bad field."""
+    if not isinstance(metadata, Mapping):
+        raise InputError("must be an object", field="metadata")
+    markers, anchored = metadata.get("markers", ()), metadata.get("anchors", ())
+    if not isinstance(markers, list | tuple) or not all(
+            isinstance(m, list | tuple) and len(m) == 2 and isinstance(m[0], str)
+            and _number(m[1]) for m in markers):
+        raise InputError("must be a list of [name, time in seconds]", field="metadata.markers")
+    if not isinstance(anchored, list | tuple) or not all(
+            isinstance(a, list | tuple) and len(a) == 2 and _number(a[0]) and _number(a[1])
+            and a[0] <= a[1] for a in anchored):
+        raise InputError("must be a list of [start, end] in seconds, start <= end",
+                         field="metadata.anchors")
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,12 +143,13 @@ class Trajectory:
             _diagnose(times, positions, steps)
         bounds = None
         if self.boundaries is not None:
-            bounds = tuple(sorted(float(b) for b in self.boundaries))
+            bounds = _boundaries(self.boundaries)
             if any(not (times[0] < b < times[-1]) for b in bounds):
                 raise InputError(
                     f"boundaries must lie inside ({times[0]:g}, {times[-1]:g}) s",
                     field="boundaries",
                 )
+        _check_metadata(self.metadata)
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "boundaries", bounds)
