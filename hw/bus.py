@@ -13,6 +13,8 @@ told apart from line noise, and the servos before the cut still count.
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import os
 import select
 import time
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import serial
 from dynamixel_sdk import (
     COMM_RX_CORRUPT,
     COMM_RX_TIMEOUT,
@@ -130,17 +133,38 @@ def latency_warning(port: str, latency: float | None) -> str | None:
 
 
 class _Port(PortHandler):
-    """dynamixel-sdk's port with two changes: the packet timeout comes from the adapter's real
-    latency (the SDK hard-codes 16 ms), so a silent servo is noticed within a control period or
-    two; and a read with nothing to read waits in select() instead of spinning, so waiting for
-    a reply does not take the CPU from whatever produces it (the fake bus, the USB driver),
-    except within READ_SPIN of the reply's wire time after the request, when it polls again at
-    once: the reply then counts from its arrival, not from when the scheduler wakes us."""
+    """dynamixel-sdk's port with three changes: it is locked for this process alone (see
+    `setupPort`); the packet timeout comes from the adapter's real latency (the SDK hard-codes
+    16 ms), so a silent servo is noticed within a control period or two; and a read with
+    nothing to read waits in select() instead of spinning, so waiting for a reply does not take
+    the CPU from whatever produces it (the fake bus, the USB driver), except within READ_SPIN
+    of the reply's wire time after the request, when it polls again at once: the reply then
+    counts from its arrival, not from when the scheduler wakes us."""
 
-    def __init__(self, path: str, latency_ms: float):
+    def __init__(self, path: str, latency_ms: float, exclusive: bool = True):
         super().__init__(path)
         self.latency_ms = latency_ms
+        self.exclusive = exclusive
         self._spin = (0.0, 0.0)  # perf_counter() span in which an empty read polls again
+
+    def setupPort(self, cflag_baud):  # the SDK's name
+        """The SDK's serial.Serial, opened with an exclusive lock (flock, taken before anything
+        is configured or sent): two processes on one bus would answer each other's requests
+        and interleave their packets. InputError when another process holds the port."""
+        if self.is_open:
+            self.closePort()
+        try:
+            self.ser = serial.Serial(port=self.port_name, baudrate=self.baudrate,
+                                     bytesize=serial.EIGHTBITS, timeout=0,
+                                     exclusive=True if self.exclusive else None)
+        except serial.SerialException as e:
+            if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
+                raise InputError("in use by another process", source=self.port_name) from None
+            raise
+        self.is_open = True
+        self.ser.reset_input_buffer()
+        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        return True
 
     def setPacketTimeout(self, packet_length):  # the SDK's name
         self.packet_start_time = self.getCurrentTime()
@@ -205,11 +229,14 @@ class Connection:
 
 
 def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connection:
-    """Open a serial port for Protocol 2.0 at `baud`; InputError when it cannot be opened."""
+    """Open a serial port for Protocol 2.0 at `baud`, locked for this process alone;
+    InputError when it cannot be opened or another process has it."""
     pty = is_pty(path)
     port = _Port(path, SDK_LATENCY_MS)
     try:
         opened = port.setBaudRate(baud)
+    except InputError:
+        raise
     except (OSError, ValueError) as e:  # serial.SerialException is an OSError
         raise InputError(f"cannot open the serial port: {e}", source=path) from None
     if not opened:
@@ -228,6 +255,22 @@ def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connecti
                                                  else SDK_LATENCY_MS)
     port.latency_ms = latency_ms
     return Connection(port, _PacketHandler(), path, baud, latency_ms, tuple(warnings))
+
+
+def check_free(path: str) -> None:
+    """InputError when another process holds the port's lock (as `_Port` takes it), so that a
+    command can refuse before its work rather than at the open; the open still decides."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError:
+        return  # the open says why
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
+            raise InputError("in use by another process", source=path) from None
+    finally:
+        os.close(fd)
 
 
 def packet_timeout(conn: Connection) -> float:

@@ -44,6 +44,7 @@ from test_hw_stream import (
     small_raise,
 )
 
+from hw.bus import Bus, open_port
 from hw.config import default_config
 from hw.stream import SOFT_START_SPEED, slow_move
 from styler.errors import InputError
@@ -446,6 +447,29 @@ def test_servos_scan_lists_the_nine_ids_and_their_models(fake, capsys):
         assert "none" in row and row.endswith(joint.joint)
     code, _, err = run(["servos", "scan", "--port", bus_process.path, "--ids", "7-x"], capsys)
     assert code == 2 and err.count("\n") == 1 and "--ids" in err
+
+
+def test_a_port_another_process_has_is_refused_in_one_line_before_anything_is_sent(
+        fake, motion_file, capsys):
+    bus_process = fake()
+    before = len(bus_process.wire())
+    holder = open_port(bus_process.path, 1_000_000)  # as `serve --hw` or `play --hw` holds it
+    try:
+        for argv in (["servos", "scan", "--port", bus_process.path, "--ids", "1-9"],
+                     ["play", "neutral", motion_file, "--hw", "--no-sim", "--port",
+                      bus_process.path]):
+            code, _, err = run(argv, capsys)
+            assert (code, err) == (2, f"styler: error: {bus_process.path}: in use by another "
+                                      "process\n"), argv
+        with pytest.raises(InputError, match="in use by another process"):  # the open decides
+            Bus(default_config(), bus_process.path).__enter__()
+        assert holder.port.ser.is_open  # the holder keeps its port
+    finally:
+        holder.port.closePort()
+    # nothing but the wire log's own barrier ping reached the bus
+    assert [e["inst"] for e in bus_process.wire()[before:]] == ["ping"]
+    code, out, _ = run(["servos", "scan", "--port", bus_process.path, "--ids", "1-9"], capsys)
+    assert code == 0 and len(out.splitlines()) == 2 + len(IDS)  # the lock went with its holder
 
 
 def test_play_hw_bad_input_is_one_line_and_exit_2_refusal_exit_1(tmp_path, motion_file, capsys):

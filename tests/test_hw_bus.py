@@ -78,9 +78,10 @@ class FakeServos:
 
     def sdk(self):
         """An SDK port on the fake's pty whose replies may be late by up to 100 ms (a loaded
-        machine), so that a late reply is not taken for a silent servo."""
+        machine), so that a late reply is not taken for a silent servo. It takes no lock: the
+        tests inspect the servos beside the command under test, which takes it."""
         if self.port is None:
-            self.port = _Port(self.path, HARNESS_LATENCY_MS)
+            self.port = _Port(self.path, HARNESS_LATENCY_MS, exclusive=False)
             assert self.port.openPort()
             self.ph = dxl.PacketHandler(2.0)
         return self.port, self.ph

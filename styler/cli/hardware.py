@@ -16,7 +16,7 @@ from typing import TextIO
 
 import numpy as np
 
-from hw.bus import BusError
+from hw.bus import BusError, check_free
 from hw.config import BAUD_RATES, MAX_ID, load_config
 from hw.stream import Progress, Refused, StreamResult
 from styler.errors import InputError
@@ -100,7 +100,8 @@ class _ProgressLine:
 def check_hw_options(port: str | None, baud: int | None = None, config: str | None = None,
                      log: str | None = None) -> str:
     """Check the options of `play --hw` before any work: the configuration loads and is valid,
-    the port exists and may be opened, the baud rate and the log's folder; returns the port."""
+    the port exists, may be opened and no other process has it, the baud rate and the log's
+    folder; returns the port."""
     arm = load_config(config)
     if baud is not None and baud not in BAUD_RATES:
         raise InputError(f"{baud} is not one of {', '.join(map(str, BAUD_RATES))}",
@@ -118,6 +119,7 @@ def check_hw_options(port: str | None, baud: int | None = None, config: str | No
     if not os.access(path, os.R_OK | os.W_OK):
         raise InputError("cannot open the serial port: permission denied (on Linux, add "
                          "yourself to the dialout group)", source=where)
+    check_free(path)
     if log is not None and not Path(log).parent.is_dir():
         raise InputError(f"folder {Path(log).parent} does not exist", source="--log",
                          field=log)
