@@ -22,7 +22,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import IO
 
@@ -489,17 +489,9 @@ def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Traject
         except BusError as e:
             fault = _Fault(e.kind, e.message)
         if fault is not None:
-            try:
-                if safe_state == "torque_off":
-                    unconfirmed = bus.torque_off(exclude=fault.dead)
-                else:
-                    final_goal = bus.hold(exclude=fault.dead, last=streamer.supervisor.last)
-                    if fault.kind in ("hardware_error", "tracking"):
-                        limp = _limp(bus, fault.dead)
-            except (KeyboardInterrupt, BusError):
-                state = "unknown"
-            if fault.alerted:
-                fault = replace(fault, what=_hardware_errors(bus, fault.alerted))
+            stopped = stop_after_fault(bus, streamer.config, fault, streamer.supervisor.last)
+            fault, state, final_goal = stopped.fault, stopped.state, stopped.final_goal
+            unconfirmed, limp = stopped.unconfirmed, stopped.limp
         elif torque_off_at_end:
             unconfirmed = bus.torque_off()
             state = "torque_off"
@@ -514,9 +506,54 @@ def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Traject
     return fault, state, final_goal, unconfirmed, limp
 
 
-def _hardware_errors(bus: Bus, ids: tuple[int, ...]) -> str:
-    """What the alerted servos report in Hardware Error Status, decoded."""
-    bits = bus.hardware_errors(ids)
+@dataclass(frozen=True)
+class SafeStop:
+    """The safe state a fault ended in, and what is worth saying about it: `fault` with the
+    alerted servos' Hardware Error Status decoded (`bits`, None where unreadable), the goals
+    left in force (hold), servos where torque off is not confirmed, servos whose own shutdown
+    turned their torque off."""
+
+    fault: _Fault
+    state: str  # "hold", "torque_off" or "unknown"
+    final_goal: np.ndarray | None = None
+    unconfirmed: tuple[int, ...] = ()
+    limp: tuple[int, ...] = ()
+    bits: dict[int, int | None] = field(default_factory=dict)
+
+    def message(self, bus: Bus, config: ArmConfig) -> str:
+        """'<what happened>; <the state the servos are in>'."""
+        state = _state_message(bus, config, self.state, self.fault.dead, self.unconfirmed,
+                               self.limp)
+        return f"{self.fault.what}; {state}"
+
+
+def stop_after_fault(bus: Bus, config: ArmConfig, fault: _Fault,
+                     last: np.ndarray | None) -> SafeStop:
+    """Put the servos in the configured safe state after `fault` (servos that no longer answer
+    left out; `last`: their last known positions), then find out what the message must say:
+    which servos went limp by their own shutdown, what the alerted servos report. Shared by
+    `play --hw` and `serve --hw`. A lost port (OSError) propagates."""
+    state = config.safety.safe_state
+    final_goal, unconfirmed, limp = None, (), ()
+    try:
+        if state == "torque_off":
+            unconfirmed = bus.torque_off(exclude=fault.dead)
+        else:
+            final_goal = bus.hold(exclude=fault.dead, last=last)
+            if fault.kind in ("hardware_error", "tracking"):
+                limp = _limp(bus, fault.dead)
+    except (KeyboardInterrupt, BusError):
+        state = "unknown"
+    bits: dict[int, int | None] = {}
+    if fault.alerted:
+        bits = bus.hardware_errors(fault.alerted)
+        fault = replace(fault, what=_hardware_errors(bus, fault.alerted, bits))
+    return SafeStop(fault, state, final_goal, unconfirmed, limp, bits)
+
+
+def _hardware_errors(bus: Bus, ids: tuple[int, ...], bits: dict[int, int | None]) -> str:
+    """What the alerted servos report in Hardware Error Status (`bits`, read after the stop),
+    decoded."""
     parts = []
     for servo_id in ids:
         b = bits[servo_id]

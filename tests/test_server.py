@@ -385,6 +385,13 @@ def test_a_lost_port_is_a_fault_event_and_the_server_keeps_answering(fake, tmp_p
     server = Server(tmp_path, "--hw", "--port", bus.path)
     try:
         playing(server, gesture=gestures["nod"], emotion="neutral")
+        # another styler on the bus is refused before it sends a packet: the performer plays on
+        scan = subprocess.run([sys.executable, "-m", "styler.cli", "servos", "scan", "--port",
+                               bus.path, "--ids", "1-9"], cwd=REPO, env=env(),
+                              capture_output=True, text=True, timeout=WAIT)
+        assert (scan.returncode, scan.stderr) == (
+            2, f"styler: error: {bus.path}: in use by another process\n")
+        assert server.get("/state")[1]["running"]
         bus.proc.kill()  # the adapter pulled
         fault = server.wait(event="fault")
         assert fault["kind"] == "port" and "serial port lost" in fault["message"]
@@ -400,6 +407,27 @@ def test_a_lost_port_is_a_fault_event_and_the_server_keeps_answering(fake, tmp_p
     faults = [line for line in err.splitlines() if "fault" in line]
     assert len(faults) == 1 and "serial port lost" in faults[0], err
     assert "interrupted (Ctrl-C)" in out.splitlines()[-1]
+
+
+def test_a_servo_fault_states_its_own_shutdown_and_the_studio_shows_its_error(fake, tmp_path,
+                                                                            gestures):
+    bus = rested(fake("--fault", "overload=6@1.0"))  # 1 s after the server's setup
+    server = Server(tmp_path, "--hw", "--port", bus.path)
+    try:  # the fault may come before the event socket is connected: /state says it
+        state = wait_until(lambda: (s := server.get("/state")[1])["fault"] and s, "the fault",
+                           server.proc)
+        hardware = server.get("/hardware")[1]
+    finally:
+        code, _, err = server.finish(signal.SIGINT)
+    assert state["fault"] == ("ID 6 (elbow_flex) reports a hardware error: overload (0x20); the "
+                              "other servos holding position; ID 6 (elbow_flex): torque off by "
+                              "its own shutdown") and not state["running"]
+    errors = {s["id"]: (s["hardware_error"], s["errors"]) for s in hardware["servos"]}
+    assert errors.pop(6) == (0x20, ["overload"])
+    assert all(e == (0, []) for e in errors.values()), errors
+    assert code == 130 and "Traceback" not in err
+    torque = bus.registers(TORQUE, 1)
+    assert torque.pop(6) == 0 and set(torque.values()) == {1}
 
 
 @pytest.mark.parametrize("sig, status, words", [

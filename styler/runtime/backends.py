@@ -15,7 +15,7 @@ import copy
 import json
 import termios
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import IO, Protocol
 
@@ -24,7 +24,7 @@ import numpy as np
 
 from hw.bus import Bus, BusError
 from hw.config import ArmConfig, load_config
-from hw.stream import HEALTH_EVERY, _Fault, _state_message, _Supervisor
+from hw.stream import HEALTH_EVERY, _Fault, _state_message, _Supervisor, stop_after_fault
 from styler.robot.arm import Arm, load_arm
 
 PORT_ERRORS = (OSError, termios.error)
@@ -184,27 +184,39 @@ class HwBackend:
                        reading.comm)
         self.ticks += 1
         _, fault = sup.feed(reading, sent)
-        if fault is not None:
-            self._fail(fault)
         pose = np.where(reading.ok, self.config.to_radians(reading.ticks), np.nan)
-        if reading.hardware_error is not None:
+        if reading.hardware_error is not None:  # before a fault: the health that caused it
             self.health = Feedback(pose, reading.temperature.astype(float), None,
                                    reading.hardware_error)
+        if fault is not None:
+            self._fail(fault)
         return Feedback(pose)
 
     def _fail(self, fault: _Fault):
+        """The safe state, as `play --hw` ends a fault (`stop_after_fault`), then BackendFault;
+        the Hardware Error Status read after the stop goes into `health`."""
         bus = self.bus
         try:
-            if self.config.safety.safe_state == "torque_off":
-                bus.torque_off(exclude=fault.dead)
-                state = "torque_off"
-            else:
-                bus.hold(exclude=fault.dead, last=self.supervisor.last)
-                state = "hold"
-        except (BusError, *PORT_ERRORS):
-            state = "unknown"
-        text = _state_message(bus, self.config, state, fault.dead, (), ())
-        raise BackendFault(fault.kind, f"{fault.what}; {text}", state) from None
+            stopped = stop_after_fault(bus, self.config, fault, self.supervisor.last)
+        except PORT_ERRORS as e:
+            then = _state_message(bus, self.config, "unknown", fault.dead, (), ())
+            raise BackendFault(fault.kind, f"{fault.what}; the serial port was lost while "
+                               f"stopping ({e}); {then.removeprefix('the port is lost; ')}",
+                               "unknown") from None
+        self._store_errors(stopped.bits)
+        raise BackendFault(stopped.fault.kind, stopped.message(bus, self.config),
+                           stopped.state) from None
+
+    def _store_errors(self, bits: dict[int, int | None]) -> None:
+        """Hardware Error Status read after a stop, into the last health reading (a fault seen
+        by the alert bit comes between health reads)."""
+        known = {i: b for i, b in bits.items() if b is not None}
+        if not known or self.health is None or self.health.hardware_error is None:
+            return
+        errors = self.health.hardware_error.copy()
+        for servo_id, b in known.items():
+            errors[self.config.ids.index(servo_id)] = b
+        self.health = replace(self.health, hardware_error=errors)
 
     def safe_stop(self) -> str:
         try:

@@ -12,9 +12,10 @@ A process, not a thread, so that no planning and no HTTP request in the performe
 hold the interpreter lock the loop needs at each tick (on two cores that cost 30 ms periods).
 
 The loop reports each tick (its number, the wall time the goal was written, the pose read) and
-any fault on a socket. It runs in a session of its own (a terminal's Ctrl-C reaches the
-performer, which stops the arm smoothly first, then closes the loop) and, if the performer's
-process dies, ends without touching the bus: the servos' watchdog then stops them.
+any fault, after the servo health read in the tick that faulted, on a socket. It runs in a
+session of its own (a terminal's Ctrl-C reaches the performer, which stops the arm smoothly
+first, then closes the loop) and, if the performer's process dies, ends without touching the
+bus: the servos' watchdog then stops them.
 """
 
 from __future__ import annotations
@@ -306,6 +307,8 @@ def _run(conn: Connection, shared: _Shared) -> None:
                 feedback = backend.send(goal, tick)
             except BackendFault as fault:
                 header[ENDED] = 1
+                if getattr(backend, "health", None) is not health:  # what caused the fault
+                    conn.send(("health", backend.health))
                 conn.send(("fault", fault.kind, fault.message, fault.safe_state))
                 break
             except Exception as e:  # e.g. the log's disk is full: a fault, in a safe state

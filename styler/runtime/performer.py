@@ -980,7 +980,9 @@ class Performer:
                     self._publish()
                 self._pose = pose
             return tick, pose
-        if kind == "fault":
+        if kind == "health":  # read in the tick that faulted
+            self.health = report[1]
+        elif kind == "fault":
             self._on_fault(BackendFault(*report[1:]))
         elif kind == "estopped":
             self._estopped.put(report[1])
