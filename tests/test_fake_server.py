@@ -1,5 +1,7 @@
 """The fake bus server's reply timing, argument parsing and wire-log lines (no real waiting)."""
 
+import os
+
 import pytest
 
 from hw import protocol as p
@@ -69,8 +71,29 @@ def test_main_rejects_bad_arguments(capsys):
     assert server_module.main(["--ids", "12"]) == 2
     assert server_module.main(["--fault", "drop=1"]) == 2
     assert server_module.main(["--nope"]) == 2
+    assert server_module.main(["--baud", "4500000"]) == 2  # a servo rate the SDK refuses
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and all(line.startswith("styler fake-bus: ") for line in err)
+    assert len(err) == 4 and all(line.startswith("styler fake-bus: ") for line in err)
+    assert err[-1] == ("styler fake-bus: --baud: 4500000 is not one of 9600, 57600, 115200, "
+                       "1000000, 2000000, 3000000, 4000000")
+
+
+def test_client_baud_is_the_speed_the_client_set_on_the_pty():
+    serial = pytest.importorskip("serial")
+    master, slave = os.openpty()
+    try:
+        client = serial.Serial(os.ttyname(slave), 57600, timeout=0)
+        try:
+            assert server_module.client_baud(master) == 57600
+            client.baudrate = 4_000_000
+            assert server_module.client_baud(master) == 4_000_000
+            client.baudrate = 4_500_000  # not a rate the emulated servos are at
+            assert server_module.client_baud(master) == 0
+        finally:
+            client.close()
+    finally:
+        os.close(master)
+        os.close(slave)
 
 
 def packet(servo_id, inst, params=b""):

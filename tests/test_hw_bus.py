@@ -74,6 +74,7 @@ class FakeServos:
             env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.path = self.proc.stdout.readline().strip()
         assert self.path.startswith("/dev/"), self.proc.stderr.read()
+        self.baud = int(args[args.index("--baud") + 1]) if "--baud" in args else 1_000_000
         self.port = None
 
     def sdk(self):
@@ -82,7 +83,7 @@ class FakeServos:
         tests inspect the servos beside the command under test, which takes it."""
         if self.port is None:
             self.port = _Port(self.path, HARNESS_LATENCY_MS, exclusive=False)
-            assert self.port.openPort()
+            assert self.port.setBaudRate(self.baud)  # the fake answers at its own baud only
             self.ph = dxl.PacketHandler(2.0)
         return self.port, self.ph
 

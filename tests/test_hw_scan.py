@@ -74,3 +74,17 @@ def test_servos_scan_command_prints_the_table_and_fails_when_nothing_answers(fak
     assert "no servo answered" in out and "--baud 57600" in out
     assert cli.main(["servos", "scan", "--port", bus_process.path, "--ids", "7-x"]) == 2
     assert "--ids" in capsys.readouterr().err
+
+
+def test_a_client_at_another_baud_gets_no_reply_as_from_real_servos(fake, capsys):
+    bus_process = fake("--ids", "1-3")  # at 1 Mbps
+    assert cli.main(["servos", "scan", "--port", bus_process.path, "--baud", "57600", "--ids",
+                     "1-3"]) == 1
+    assert "no servo answered" in capsys.readouterr().out
+    assert scan(bus_process.path, 57600) == []  # the broadcast ping neither
+    assert scan(bus_process.path, 1_000_000, ids=[1, 2, 3]) == [expected_entry(i)
+                                                                 for i in (1, 2, 3)]
+    wire = bus_process.wire()
+    first = next(k for k, e in enumerate(wire) if e["inst"] != "wrong_baud")
+    assert first > 0 and {e.get("baud") for e in wire[:first]} == {57600}
+    assert all(e["inst"] != "wrong_baud" for e in wire[first:])  # none heard at 57600

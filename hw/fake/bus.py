@@ -16,7 +16,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from hw import protocol as p
-from hw.config import ArmConfig
+from hw.config import BAUD_RATES, ArmConfig
 from hw.fake.control_table import control_table, item_for
 from hw.fake.faults import Faults
 from hw.fake.motion import ArmMotion
@@ -51,9 +51,9 @@ class FakeBus:
     def __init__(self, config: ArmConfig, ids: Iterable[int], baud: int = 1_000_000,
                  faults: Faults | None = None, start: float = 0.0, seed: int | None = None):
         codes = {bps: code for code, bps in BAUD_CODES.items()}
-        if baud not in codes:
-            raise InputError(f"baud {baud} is not a Dynamixel rate "
-                             f"({', '.join(map(str, sorted(codes)))})", source="--baud")
+        if baud not in BAUD_RATES:  # those `play --hw` and the configuration accept
+            raise InputError(f"{baud} is not one of {', '.join(map(str, BAUD_RATES))}",
+                             source="--baud")
         self.baud = baud
         self.faults = faults or Faults()
         self.rng = random.Random(seed)

@@ -3,7 +3,9 @@
 The first line of stdout is the pty's path: open it with dynamixel-sdk like a U2D2. Replies
 go out when they would have fully arrived on a real bus: after the instruction's own wire
 time, the Return Delay Time and the reply's wire time at the emulated baud (10 bits a byte),
-plus any `delay=` fault. With `--log`, one JSON line per received packet. It asks for
+plus any `delay=` fault. Bytes sent while the client's port is set to another speed (read
+from the pty's termios, which the client sets) are noise to the servos, as on a real bus:
+no reply. With `--log`, one JSON line per received packet. It asks for
 real-time scheduling as the control loop does: servos never wait for a busy host, and an
 emulator starved by other processes would answer late (without the permission it runs at
 normal priority).
@@ -17,12 +19,13 @@ import os
 import select
 import signal
 import sys
+import termios
 import time
 import tty
 from typing import TextIO
 
 from hw import protocol as p
-from hw.config import load_config
+from hw.config import BAUD_RATES, load_config
 from hw.fake.bus import FakeBus, describe
 from hw.fake.faults import parse_faults
 from hw.realtime import ask_realtime
@@ -44,6 +47,20 @@ LISTEN = 0.001
 fast loop sends its next packet within this, and waking from a sleep would add the scheduler's
 latency to the packet's arrival (a real servo hears the bytes as they come)."""
 """Longest wait for input, s: the motion model and watchdogs advance at least this often."""
+
+
+SPEEDS = {getattr(termios, f"B{bps}"): bps for bps in BAUD_RATES if hasattr(termios, f"B{bps}")}
+"""termios speed code -> bit/s, for the rates the servos may be set to."""
+
+
+def client_baud(fd: int) -> int | None:
+    """The speed a client set on the pty (either side of it: the pair shares one termios), in
+    bit/s; 0 for a speed that is not a servo rate, None when the pty cannot say."""
+    try:
+        speed = termios.tcgetattr(fd)[5]  # ospeed
+    except termios.error:
+        return None
+    return SPEEDS.get(speed, 0)
 
 
 class _ArgumentError(Exception):
@@ -117,6 +134,8 @@ class Server:
                     data = os.read(self.master, 65536)
                 except (BlockingIOError, InterruptedError):
                     data = b""
+                if data and not self._heard(data, now):
+                    data = b""
                 if data:
                     last_rx = now
                     self._process(self.reader.feed(data), now)
@@ -127,6 +146,19 @@ class Server:
                 continue  # nothing yet: poll again at once
             last_tick = self.now()
             self.bus.tick(last_tick)
+
+    def _heard(self, data: bytes, now: float) -> bool:
+        """Whether the servos can make out bytes the client sent: only at their own baud (a
+        partial packet heard before is lost with them; the wire log says what happened)."""
+        baud = client_baud(self.master)
+        if baud is None or baud == self.bus.baud:
+            return True
+        self.reader = p.PacketReader()
+        if self.log is not None:
+            self.log.write(json.dumps({"t": round(now, 6), "inst": "wrong_baud",
+                                       "baud": baud, "bytes": len(data)}) + "\n")
+            self.log.flush()
+        return False
 
     def _process(self, packets: list[p.Instruction | p.CorruptPacket], arrival: float) -> None:
         cursor = max(arrival, self.bus_free)
