@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import math
 import os
 import select
 import time
@@ -305,6 +306,12 @@ def settle_line(conn: Connection) -> None:
     drain(conn, 2.0 * packet_timeout(conn))
 
 
+def _timed_out(conn: Connection) -> bool:
+    """Whether the last receive ended at its packet timeout (the SDK zeroes the timeout then)
+    rather than on a whole packet: its bytes, if any, were cut off by the deadline."""
+    return conn.port.packet_timeout == 0
+
+
 def _field(eeprom: bytes, address: int, size: int) -> int:
     """An unsigned item from the EEPROM block read at setup (it starts at EEPROM_START)."""
     at = address - EEPROM_START
@@ -317,9 +324,11 @@ class Reading:
 
     `ticks` holds present positions where `ok`; `alert` marks servos whose status carried the
     hardware alert bit. `failure` is None when every servo was read, "silent" when the replies
-    stopped cleanly at `failed_id` (no reply from it, in the fast and the plain read alike), or
-    "corrupt" (garbled replies). Health reads add raw Present Current (or Load on XL430),
-    Present Temperature (°C) and Hardware Error Status (-1 where unknown).
+    stopped cleanly at `failed_id` (no reply from it, in the fast and the plain read alike),
+    "timeout" (replies that did not come within the packet timeout, or came after it, in answer
+    to an earlier request, but none garbled), or "corrupt" (garbled replies). Health reads add
+    raw Present Current (or Load on XL430), Present Temperature (°C) and Hardware Error Status
+    (-1 where unknown).
     """
 
     ticks: np.ndarray
@@ -334,7 +343,7 @@ class Reading:
 
     @property
     def comm(self) -> str:
-        """Short status for logs: ok, retried, silent:ID or corrupt."""
+        """Short status for logs: ok, retried, silent:ID, timeout or corrupt."""
         if self.failure == "silent":
             return f"silent:{self.failed_id}"
         if self.failure:
@@ -537,7 +546,8 @@ class Bus:
                 failed_id = plain.failed_id
                 silent = (group.failure == "silent" and plain.failure == "silent"
                           and group.failed_id == plain.failed_id)
-                failure = "silent" if silent else "corrupt"
+                garbled = "corrupt" in (group.failure, plain.failure)
+                failure = "silent" if silent else "corrupt" if garbled else "timeout"
         current = temperature = hardware = None
         if health:
             current = np.zeros(n, np.int64)
@@ -566,11 +576,17 @@ class Bus:
             reading = self.read()
             if reading.ok.all():
                 return reading.ticks
-        kind = "timeout" if reading.failure == "silent" else "corrupt"
+        kind = "corrupt" if reading.failure == "corrupt" else "timeout"
+        why = {"silent": "no reply", "corrupt": "garbled replies"}.get(
+            reading.failure, f"no reply within {self.reply_timeout_ms():.0f} ms: return delay "
+            "time, latency timer or baud?")
         raise BusError(kind, f"cannot read the present position of "
-                       f"{self.name(reading.failed_id)} ({tries} tries: "
-                       f"{'no reply' if kind == 'timeout' else 'garbled replies'})",
+                       f"{self.name(reading.failed_id)} ({tries} tries: {why})",
                        (reading.failed_id,))
+
+    def reply_timeout_ms(self) -> float:
+        """How long a request waits for its reply beyond the wire time, ms."""
+        return 1000.0 * packet_timeout(self.conn) if self.conn is not None else math.nan
 
     def hardware_errors(self, ids) -> dict[int, int | None]:
         """Hardware Error Status bits of some servos (None for a servo that does not answer)."""
@@ -761,8 +777,12 @@ class Bus:
         header = (len(packet) >= 8 and packet[4] == 0xFE and packet[7] == 0x55
                   and packet[5] | packet[6] << 8 == 1 + step * len(ids))
         if not header:
-            group.failure, group.failed_id = "corrupt", ids[0]
+            # a whole, valid status packet that is not this reply (one to an earlier request,
+            # late), or bytes cut off by the deadline: a timeout, not noise
+            late = result == COMM_SUCCESS or _timed_out(c)
+            group.failure, group.failed_id = "timeout" if late else "corrupt", ids[0]
             return group
+        cut = len(packet) < 7 + (packet[5] | packet[6] << 8) and _timed_out(c)
         crc, done = 0, 0  # the running CRC covers packet[:done]
         at = 8
         for servo_id in ids:
@@ -770,6 +790,9 @@ class Bus:
                 group.failure, group.failed_id = "silent", servo_id
                 return group
             segment = packet[at:at + step]
+            if len(segment) < step and cut and (len(segment) < 2 or segment[1] == servo_id):
+                group.failure, group.failed_id = "timeout", servo_id
+                return group
             if len(segment) < step or segment[1] != servo_id:
                 break
             crc, done = crc16(packet[done:at + step - 2], crc), at + step - 2
@@ -803,7 +826,8 @@ class Bus:
             except IndexError:
                 data, result, error = [], COMM_RX_CORRUPT, 0
             if result != COMM_SUCCESS or len(data) != length:
-                group.failure = "silent" if result == COMM_RX_TIMEOUT else "corrupt"
+                group.failure = ("silent" if result == COMM_RX_TIMEOUT else
+                                 "timeout" if _timed_out(c) else "corrupt")
                 group.failed_id = servo_id
                 break
             group.data[servo_id] = bytes(data)

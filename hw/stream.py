@@ -6,10 +6,11 @@ range: from the range's edge) to the trajectory's first pose (a checked min-jerk
 the trajectory on absolute deadlines (goal k = trajectory at k/rate, read back every cycle),
 then holds the last pose or makes a second checked move to rest. The
 supervisor ends every fault in the configured safe state (hold position or torque off) within
-the control period in which it is seen, with a one-line reason: a servo that stops answering or
-garbled replies (3 failed reads in a row), a hardware error (alert bit, Hardware Error Status),
-tracking error beyond the limit, Ctrl-C or SIGTERM. The servos' bus watchdog, armed before the
-first goal and fed by the regular traffic, stops them if the host itself dies.
+the control period in which it is seen, with a one-line reason: a servo that stops answering,
+replies that come too late, or garbled replies (3 failed reads in a row), a hardware error
+(alert bit, Hardware Error Status), tracking error beyond the limit, Ctrl-C or SIGTERM. The
+servos' bus watchdog, armed before the first goal and fed by the regular traffic, stops them
+if the host itself dies.
 
 `play_hw` is the entry point for playback: it accepts only a checked, feasible motion.
 """
@@ -116,7 +117,7 @@ class StreamResult:
     skipped: int = 0  # control slots skipped after overruns (the motion stays on time)
     clamped: int = 0  # goal values clamped to the joint ranges at the wire
     final_goal: tuple[int, ...] | None = None  # goals left in force (hold: present positions)
-    fault: str | None = None  # kind: no_reply, corrupt, hardware_error, tracking, ...
+    fault: str | None = None  # kind: no_reply, timeout, corrupt, hardware_error, ...
     warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
@@ -241,6 +242,10 @@ class _Supervisor:
                 (servo_id,) = ids
                 return _Fault("no_reply", f"{bus.name(servo_id)} stopped answering",
                               dead=(servo_id,))
+            if "corrupt" not in kinds:  # replies missing or late, from more than one servo
+                return _Fault("timeout", f"{len(self.failures)} read cycles in a row failed "
+                              f"(no reply within {bus.reply_timeout_ms():.0f} ms: return delay "
+                              "time, latency timer or baud?)")
             return _Fault("corrupt", f"{len(self.failures)} read cycles in a row failed "
                           "(garbled replies: wiring, termination or noise?)")
         hardware = reading.hardware_error

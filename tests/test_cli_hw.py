@@ -225,6 +225,22 @@ def test_fault_ends_in_the_stated_safe_state_with_exit_1_and_one_line(
     assert_still(bus_process, [i for i in answering if i not in limp])
 
 
+def test_slow_replies_are_a_timeout_fault_not_garbled_ones(fake, tmp_path, motion_file):
+    bus_process = fake("--fault", "delay=50")  # beyond the 42 ms a reply may take on a pty
+    log = tmp_path / "run.jsonl"
+    code, out, err = finished(styler_play(bus_process, log, "neutral", motion_file))
+    assert code == 1, out + err
+    assert "garbled" not in out + err
+    said = [line for line in (out + err).splitlines() if "no reply within 42 ms" in line]
+    assert len(said) == 1 and said[0].endswith(
+        "no reply within 42 ms: return delay time, latency timer or baud?)"
+        if said[0].startswith("styler: bus: ") else "all servos holding position"), out + err
+    if not said[0].startswith("styler: bus: "):  # it got as far as streaming
+        assert said[0].startswith("stopped: 3 read cycles in a row failed (no reply within 42 "
+                                  "ms: return delay time, latency timer or baud?)")
+        assert run_log(log)[1]["fault"] == "timeout"
+
+
 def test_tracking_error_beyond_the_limit_turns_torque_off_when_configured(fake, tmp_path,
                                                                           motion_file):
     toml = tmp_path / "arm.toml"
