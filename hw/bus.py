@@ -13,6 +13,9 @@ told apart from line noise, and the servos before the cut still count.
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
+import math
 import os
 import select
 import time
@@ -20,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import serial
 from dynamixel_sdk import (
     COMM_RX_CORRUPT,
     COMM_RX_TIMEOUT,
@@ -130,17 +134,38 @@ def latency_warning(port: str, latency: float | None) -> str | None:
 
 
 class _Port(PortHandler):
-    """dynamixel-sdk's port with two changes: the packet timeout comes from the adapter's real
-    latency (the SDK hard-codes 16 ms), so a silent servo is noticed within a control period or
-    two; and a read with nothing to read waits in select() instead of spinning, so waiting for
-    a reply does not take the CPU from whatever produces it (the fake bus, the USB driver),
-    except within READ_SPIN of the reply's wire time after the request, when it polls again at
-    once: the reply then counts from its arrival, not from when the scheduler wakes us."""
+    """dynamixel-sdk's port with three changes: it is locked for this process alone (see
+    `setupPort`); the packet timeout comes from the adapter's real latency (the SDK hard-codes
+    16 ms), so a silent servo is noticed within a control period or two; and a read with
+    nothing to read waits in select() instead of spinning, so waiting for a reply does not take
+    the CPU from whatever produces it (the fake bus, the USB driver), except within READ_SPIN
+    of the reply's wire time after the request, when it polls again at once: the reply then
+    counts from its arrival, not from when the scheduler wakes us."""
 
-    def __init__(self, path: str, latency_ms: float):
+    def __init__(self, path: str, latency_ms: float, exclusive: bool = True):
         super().__init__(path)
         self.latency_ms = latency_ms
+        self.exclusive = exclusive
         self._spin = (0.0, 0.0)  # perf_counter() span in which an empty read polls again
+
+    def setupPort(self, cflag_baud):  # the SDK's name
+        """The SDK's serial.Serial, opened with an exclusive lock (flock, taken before anything
+        is configured or sent): two processes on one bus would answer each other's requests
+        and interleave their packets. InputError when another process holds the port."""
+        if self.is_open:
+            self.closePort()
+        try:
+            self.ser = serial.Serial(port=self.port_name, baudrate=self.baudrate,
+                                     bytesize=serial.EIGHTBITS, timeout=0,
+                                     exclusive=True if self.exclusive else None)
+        except serial.SerialException as e:
+            if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
+                raise InputError("in use by another process", source=self.port_name) from None
+            raise
+        self.is_open = True
+        self.ser.reset_input_buffer()
+        self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
+        return True
 
     def setPacketTimeout(self, packet_length):  # the SDK's name
         self.packet_start_time = self.getCurrentTime()
@@ -205,11 +230,14 @@ class Connection:
 
 
 def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connection:
-    """Open a serial port for Protocol 2.0 at `baud`; InputError when it cannot be opened."""
+    """Open a serial port for Protocol 2.0 at `baud`, locked for this process alone;
+    InputError when it cannot be opened or another process has it."""
     pty = is_pty(path)
     port = _Port(path, SDK_LATENCY_MS)
     try:
         opened = port.setBaudRate(baud)
+    except InputError:
+        raise
     except (OSError, ValueError) as e:  # serial.SerialException is an OSError
         raise InputError(f"cannot open the serial port: {e}", source=path) from None
     if not opened:
@@ -228,6 +256,22 @@ def open_port(path: str, baud: int, latency_ms: float | None = None) -> Connecti
                                                  else SDK_LATENCY_MS)
     port.latency_ms = latency_ms
     return Connection(port, _PacketHandler(), path, baud, latency_ms, tuple(warnings))
+
+
+def check_free(path: str) -> None:
+    """InputError when another process holds the port's lock (as `_Port` takes it), so that a
+    command can refuse before its work rather than at the open; the open still decides."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    except OSError:
+        return  # the open says why
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as e:
+        if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
+            raise InputError("in use by another process", source=path) from None
+    finally:
+        os.close(fd)
 
 
 def packet_timeout(conn: Connection) -> float:
@@ -262,6 +306,12 @@ def settle_line(conn: Connection) -> None:
     drain(conn, 2.0 * packet_timeout(conn))
 
 
+def _timed_out(conn: Connection) -> bool:
+    """Whether the last receive ended at its packet timeout (the SDK zeroes the timeout then)
+    rather than on a whole packet: its bytes, if any, were cut off by the deadline."""
+    return conn.port.packet_timeout == 0
+
+
 def _field(eeprom: bytes, address: int, size: int) -> int:
     """An unsigned item from the EEPROM block read at setup (it starts at EEPROM_START)."""
     at = address - EEPROM_START
@@ -274,9 +324,11 @@ class Reading:
 
     `ticks` holds present positions where `ok`; `alert` marks servos whose status carried the
     hardware alert bit. `failure` is None when every servo was read, "silent" when the replies
-    stopped cleanly at `failed_id` (no reply from it, in the fast and the plain read alike), or
-    "corrupt" (garbled replies). Health reads add raw Present Current (or Load on XL430),
-    Present Temperature (°C) and Hardware Error Status (-1 where unknown).
+    stopped cleanly at `failed_id` (no reply from it, in the fast and the plain read alike),
+    "timeout" (replies that did not come within the packet timeout, or came after it, in answer
+    to an earlier request, but none garbled), or "corrupt" (garbled replies). Health reads add
+    raw Present Current (or Load on XL430), Present Temperature (°C) and Hardware Error Status
+    (-1 where unknown).
     """
 
     ticks: np.ndarray
@@ -291,7 +343,7 @@ class Reading:
 
     @property
     def comm(self) -> str:
-        """Short status for logs: ok, retried, silent:ID or corrupt."""
+        """Short status for logs: ok, retried, silent:ID, timeout or corrupt."""
         if self.failure == "silent":
             return f"silent:{self.failed_id}"
         if self.failure:
@@ -494,7 +546,8 @@ class Bus:
                 failed_id = plain.failed_id
                 silent = (group.failure == "silent" and plain.failure == "silent"
                           and group.failed_id == plain.failed_id)
-                failure = "silent" if silent else "corrupt"
+                garbled = "corrupt" in (group.failure, plain.failure)
+                failure = "silent" if silent else "corrupt" if garbled else "timeout"
         current = temperature = hardware = None
         if health:
             current = np.zeros(n, np.int64)
@@ -523,11 +576,17 @@ class Bus:
             reading = self.read()
             if reading.ok.all():
                 return reading.ticks
-        kind = "timeout" if reading.failure == "silent" else "corrupt"
+        kind = "corrupt" if reading.failure == "corrupt" else "timeout"
+        why = {"silent": "no reply", "corrupt": "garbled replies"}.get(
+            reading.failure, f"no reply within {self.reply_timeout_ms():.0f} ms: return delay "
+            "time, latency timer or baud?")
         raise BusError(kind, f"cannot read the present position of "
-                       f"{self.name(reading.failed_id)} ({tries} tries: "
-                       f"{'no reply' if kind == 'timeout' else 'garbled replies'})",
+                       f"{self.name(reading.failed_id)} ({tries} tries: {why})",
                        (reading.failed_id,))
+
+    def reply_timeout_ms(self) -> float:
+        """How long a request waits for its reply beyond the wire time, ms."""
+        return 1000.0 * packet_timeout(self.conn) if self.conn is not None else math.nan
 
     def hardware_errors(self, ids) -> dict[int, int | None]:
         """Hardware Error Status bits of some servos (None for a servo that does not answer)."""
@@ -718,8 +777,12 @@ class Bus:
         header = (len(packet) >= 8 and packet[4] == 0xFE and packet[7] == 0x55
                   and packet[5] | packet[6] << 8 == 1 + step * len(ids))
         if not header:
-            group.failure, group.failed_id = "corrupt", ids[0]
+            # a whole, valid status packet that is not this reply (one to an earlier request,
+            # late), or bytes cut off by the deadline: a timeout, not noise
+            late = result == COMM_SUCCESS or _timed_out(c)
+            group.failure, group.failed_id = "timeout" if late else "corrupt", ids[0]
             return group
+        cut = len(packet) < 7 + (packet[5] | packet[6] << 8) and _timed_out(c)
         crc, done = 0, 0  # the running CRC covers packet[:done]
         at = 8
         for servo_id in ids:
@@ -727,6 +790,9 @@ class Bus:
                 group.failure, group.failed_id = "silent", servo_id
                 return group
             segment = packet[at:at + step]
+            if len(segment) < step and cut and (len(segment) < 2 or segment[1] == servo_id):
+                group.failure, group.failed_id = "timeout", servo_id
+                return group
             if len(segment) < step or segment[1] != servo_id:
                 break
             crc, done = crc16(packet[done:at + step - 2], crc), at + step - 2
@@ -760,7 +826,8 @@ class Bus:
             except IndexError:
                 data, result, error = [], COMM_RX_CORRUPT, 0
             if result != COMM_SUCCESS or len(data) != length:
-                group.failure = "silent" if result == COMM_RX_TIMEOUT else "corrupt"
+                group.failure = ("silent" if result == COMM_RX_TIMEOUT else
+                                 "timeout" if _timed_out(c) else "corrupt")
                 group.failed_id = servo_id
                 break
             group.data[servo_id] = bytes(data)

@@ -6,10 +6,11 @@ range: from the range's edge) to the trajectory's first pose (a checked min-jerk
 the trajectory on absolute deadlines (goal k = trajectory at k/rate, read back every cycle),
 then holds the last pose or makes a second checked move to rest. The
 supervisor ends every fault in the configured safe state (hold position or torque off) within
-the control period in which it is seen, with a one-line reason: a servo that stops answering or
-garbled replies (3 failed reads in a row), a hardware error (alert bit, Hardware Error Status),
-tracking error beyond the limit, Ctrl-C or SIGTERM. The servos' bus watchdog, armed before the
-first goal and fed by the regular traffic, stops them if the host itself dies.
+the control period in which it is seen, with a one-line reason: a servo that stops answering,
+replies that come too late, or garbled replies (3 failed reads in a row), a hardware error
+(alert bit, Hardware Error Status), tracking error beyond the limit, Ctrl-C or SIGTERM. The
+servos' bus watchdog, armed before the first goal and fed by the regular traffic, stops them
+if the host itself dies.
 
 `play_hw` is the entry point for playback: it accepts only a checked, feasible motion.
 """
@@ -22,7 +23,7 @@ import signal
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import IO
 
@@ -131,7 +132,7 @@ class StreamResult:
     skipped: int = 0  # control slots skipped after overruns (the motion stays on time)
     clamped: int = 0  # goal values clamped to the joint ranges at the wire
     final_goal: tuple[int, ...] | None = None  # goals left in force (hold: present positions)
-    fault: str | None = None  # kind: no_reply, corrupt, hardware_error, tracking, ...
+    fault: str | None = None  # kind: no_reply, timeout, corrupt, hardware_error, ...
     warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
@@ -256,6 +257,10 @@ class _Supervisor:
                 (servo_id,) = ids
                 return _Fault("no_reply", f"{bus.name(servo_id)} stopped answering",
                               dead=(servo_id,))
+            if "corrupt" not in kinds:  # replies missing or late, from more than one servo
+                return _Fault("timeout", f"{len(self.failures)} read cycles in a row failed "
+                              f"(no reply within {bus.reply_timeout_ms():.0f} ms: return delay "
+                              "time, latency timer or baud?)")
             return _Fault("corrupt", f"{len(self.failures)} read cycles in a row failed "
                           "(garbled replies: wiring, termination or noise?)")
         hardware = reading.hardware_error
@@ -503,17 +508,9 @@ def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Traject
         except BusError as e:
             fault = _Fault(e.kind, e.message)
         if fault is not None:
-            try:
-                if safe_state == "torque_off":
-                    unconfirmed = bus.torque_off(exclude=fault.dead)
-                else:
-                    final_goal = bus.hold(exclude=fault.dead, last=streamer.supervisor.last)
-                    if fault.kind in ("hardware_error", "tracking"):
-                        limp = _limp(bus, fault.dead)
-            except (KeyboardInterrupt, BusError):
-                state = "unknown"
-            if fault.alerted:
-                fault = replace(fault, what=_hardware_errors(bus, fault.alerted))
+            stopped = stop_after_fault(bus, streamer.config, fault, streamer.supervisor.last)
+            fault, state, final_goal = stopped.fault, stopped.state, stopped.final_goal
+            unconfirmed, limp = stopped.unconfirmed, stopped.limp
         elif torque_off_at_end:
             unconfirmed = bus.torque_off()
             state = "torque_off"
@@ -528,9 +525,54 @@ def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Traject
     return fault, state, final_goal, unconfirmed, limp
 
 
-def _hardware_errors(bus: Bus, ids: tuple[int, ...]) -> str:
-    """What the alerted servos report in Hardware Error Status, decoded."""
-    bits = bus.hardware_errors(ids)
+@dataclass(frozen=True)
+class SafeStop:
+    """The safe state a fault ended in, and what is worth saying about it: `fault` with the
+    alerted servos' Hardware Error Status decoded (`bits`, None where unreadable), the goals
+    left in force (hold), servos where torque off is not confirmed, servos whose own shutdown
+    turned their torque off."""
+
+    fault: _Fault
+    state: str  # "hold", "torque_off" or "unknown"
+    final_goal: np.ndarray | None = None
+    unconfirmed: tuple[int, ...] = ()
+    limp: tuple[int, ...] = ()
+    bits: dict[int, int | None] = field(default_factory=dict)
+
+    def message(self, bus: Bus, config: ArmConfig) -> str:
+        """'<what happened>; <the state the servos are in>'."""
+        state = _state_message(bus, config, self.state, self.fault.dead, self.unconfirmed,
+                               self.limp)
+        return f"{self.fault.what}; {state}"
+
+
+def stop_after_fault(bus: Bus, config: ArmConfig, fault: _Fault,
+                     last: np.ndarray | None) -> SafeStop:
+    """Put the servos in the configured safe state after `fault` (servos that no longer answer
+    left out; `last`: their last known positions), then find out what the message must say:
+    which servos went limp by their own shutdown, what the alerted servos report. Shared by
+    `play --hw` and `serve --hw`. A lost port (OSError) propagates."""
+    state = config.safety.safe_state
+    final_goal, unconfirmed, limp = None, (), ()
+    try:
+        if state == "torque_off":
+            unconfirmed = bus.torque_off(exclude=fault.dead)
+        else:
+            final_goal = bus.hold(exclude=fault.dead, last=last)
+            if fault.kind in ("hardware_error", "tracking"):
+                limp = _limp(bus, fault.dead)
+    except (KeyboardInterrupt, BusError):
+        state = "unknown"
+    bits: dict[int, int | None] = {}
+    if fault.alerted:
+        bits = bus.hardware_errors(fault.alerted)
+        fault = replace(fault, what=_hardware_errors(bus, fault.alerted, bits))
+    return SafeStop(fault, state, final_goal, unconfirmed, limp, bits)
+
+
+def _hardware_errors(bus: Bus, ids: tuple[int, ...], bits: dict[int, int | None]) -> str:
+    """What the alerted servos report in Hardware Error Status (`bits`, read after the stop),
+    decoded."""
     parts = []
     for servo_id in ids:
         b = bits[servo_id]
