@@ -324,3 +324,114 @@ def test_motions_styled_by_a_ramping_mood_are_kept_within_a_bound():
     keys = list(performer._mood_cache)
     assert len(keys) == MOOD_CACHE
     assert keys[-1] == ("breath", f"sad@{(3 * MOOD_CACHE - 1) / (3 * MOOD_CACHE):.3g}", 1.0)
+
+
+# ---- what the events say of the timing, the e-stop, planning errors (QA items) ----------
+
+ONE_TICK = 2  # ticks a late event may lag its own (an overrun sends the next tick at once)
+
+
+def test_started_says_the_entry_so_a_marker_lands_at_started_plus_entry_plus_its_time(
+        performer):
+    """From the idle motion a queued knock enters through a bridge: `started` (the arm leaves
+    for the gesture) carries the bridge's length, and the marker passes at started + entry +
+    its time, the recipe the README gives a sound."""
+    events = performer.subscribe()
+    knock = performer.perform("knock", "angry")
+    started = next_event(events, "started", knock.id)
+    marker = next_event(events, "marker", knock.id)
+    assert started["entry"] > 0 and started["entry"] == knock.entry
+    contact = started["markers"][0]
+    assert contact == knock.markers[0] and marker["at"] == contact["t"]
+    expected = round((started["entry"] + contact["t"]) * performer.rate)
+    assert 0 <= marker["tick"] - started["tick"] - expected <= ONE_TICK
+
+
+def test_a_gesture_that_takes_the_mood_says_what_it_plays_when_it_starts(performer):
+    """Queued behind a wave, a bow without its own emotion is answered as the mood is now
+    (neutral); the mood changes before it starts: its `started` event, and its handle, say
+    the emotion and duration it plays, and it ends that long after its entry."""
+    events = performer.subscribe()
+    performer.perform("wave", "happy")
+    bow = performer.perform("bow")
+    answered = bow.duration
+    performer.set_mood("sad", intensity=0.7, ramp=0)
+    started = next_event(events, "started", bow.id)
+    done = next_event(events, "done", bow.id)
+    assert started["emotion"].startswith("mood:sad") and bow.emotion == started["emotion"]
+    assert started["duration"] == bow.duration and abs(bow.duration - answered) > 0.1
+    played = round((started["entry"] + started["duration"]) * performer.rate)
+    assert 0 <= done["tick"] - started["tick"] - played <= ONE_TICK
+
+
+def test_a_restyled_gesture_says_its_new_duration(performer):
+    events = performer.subscribe()
+    wave = performer.perform("wave")
+    started = next_event(events, "started", wave.id)
+    performer.set_mood("sad", restyle="now")
+    restyled = next_event(events, "mood", wave.id)
+    done = next_event(events, "done", wave.id)
+    assert restyled["restyled"] is True and restyled["emotion"].startswith("mood:sad")
+    assert restyled["duration"] == wave.duration > started["duration"]
+    played = round((started["entry"] + restyled["duration"]) * performer.rate)
+    assert abs(done["tick"] - started["tick"] - played) <= ONE_TICK
+
+
+def test_after_an_estop_every_command_is_refused_with_the_same_reason(performer):
+    from styler.errors import InputError
+
+    wave = performer.perform("wave")
+    safe = performer.estop()
+    assert wave.state == "cancelled"
+    state = performer.state()
+    assert not state["running"] and state["stopped_by"] == "estop"
+    assert state["safe_state"] == safe and "emergency stop" in state["ended"]
+    for command in (lambda: performer.perform("knock"), performer.stop,
+                    lambda: performer.set_mood("sad"), lambda: performer.cancel(wave)):
+        with pytest.raises(InputError) as e:
+            command()
+        assert e.value.field == "performer" and e.value.problem == state["ended"]
+    assert performer.estop()  # always obeyed: the safe state again
+
+
+def test_a_planning_error_fails_that_gesture_only(performer, monkeypatch):
+    """A bug planning one gesture ends it failed (a `failed` event with the error); the
+    performer runs on and plays the next."""
+    events = performer.subscribe()
+    find_entry = performer._find_entry
+
+    def broken_once(*args):
+        monkeypatch.setattr(performer, "_find_entry", find_entry)
+        raise MemoryError("planning")
+
+    monkeypatch.setattr(performer, "_find_entry", broken_once)
+    bad = performer.perform("wave")
+    failed = next_event(events, "failed", bad.id)
+    assert bad.state == "failed" and "MemoryError" in failed["reason"]
+    assert performer.state()["running"]
+    assert performer.perform("knock").wait(WAIT) == "done"
+
+
+def test_an_idle_motion_that_cannot_be_planned_is_one_fault_not_a_loop(performer, monkeypatch):
+    events = performer.subscribe()
+
+    def broken():
+        raise MemoryError("breath")
+
+    monkeypatch.setattr(performer, "_commit_idle", broken)
+    next_event(events, "fault")
+    knock = performer.perform("knock")
+    faults = 0
+    while (event := events.get(timeout=WAIT))["event"] != "done":
+        faults += event["event"] == "fault"
+    assert faults <= 1 and knock.state == "done" and performer.state()["running"]
+
+
+@pytest.mark.parametrize("rate", [1e9, 5.0, float("nan"), 0.0])
+def test_a_goal_rate_no_backend_can_follow_is_refused_at_once(rate):
+    from styler.errors import InputError
+    from styler.runtime.performer import MAX_RATE, MIN_RATE
+
+    with pytest.raises(InputError, match=f"{MIN_RATE:g} to {MAX_RATE:g} Hz") as e:
+        Performer(SimBackend(), rate=rate)
+    assert e.value.field == "rate"

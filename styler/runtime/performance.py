@@ -11,8 +11,8 @@ from typing import Any, Literal
 State = Literal["queued", "playing", "done", "cancelled", "refused", "failed"]
 FINAL: frozenset[str] = frozenset({"done", "cancelled", "refused", "failed"})
 WHEN = ("queue", "now", "if_idle")
-EVENTS = ("queued", "started", "marker", "done", "cancelled", "refused", "mood", "stopped",
-          "fault")
+EVENTS = ("queued", "started", "marker", "done", "cancelled", "refused", "failed", "mood",
+          "stopped", "fault")
 
 _ids = itertools.count(1)
 
@@ -39,6 +39,7 @@ class Performance:
     _done: threading.Event = field(default_factory=threading.Event, repr=False)
     _cancel: Any = field(default=None, repr=False)  # set by the performer
     _progress: float = field(default=0.0, repr=False)  # share played, when re-styled
+    _body_start: int = field(default=0, repr=False)  # tick of the gesture's first frame
     _stop_on_start: bool = field(default=False, repr=False)  # cancelled on its way in
 
     def wait(self, timeout: float | None = None) -> State:

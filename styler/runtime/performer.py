@@ -116,6 +116,12 @@ ESTOP_WAIT = 5.0
 AHEAD_NICE = 19
 """Scheduling niceness of the thread that prepares the library ahead (the lowest priority)."""
 
+MIN_RATE, MAX_RATE = 10.0, 500.0
+"""Hz, the goal rates the performer accepts. Above 500 Hz neither backend can follow: MuJoCo
+steps the arm every 2 ms (models/arm9.xml), and one bus cycle of the nine servos (a sync write
+and a fast sync read at 1 Mbit/s, each read waiting out the adapter's 1 ms latency timer) takes
+about 2 ms; below 10 Hz a bridge or a stop is a handful of steps (and the 60 ms lead one)."""
+
 
 @dataclass(eq=False)
 class Segment:
@@ -156,8 +162,9 @@ class Performer:
                  rate: float = 100.0, idle: bool = True, lead: float = LEAD,
                  arm: Arm | None = None, limits: CheckLimits | None = None,
                  prepare_ahead: bool = True):
-        if not (math.isfinite(rate) and rate > 0):
-            raise InputError(f"must be a positive number of Hz, got {rate:g}", field="rate")
+        if not (isinstance(rate, int | float) and MIN_RATE <= rate <= MAX_RATE):  # nan too
+            raise InputError(f"must be {MIN_RATE:g} to {MAX_RATE:g} Hz, got {rate:g}",
+                             field="rate")
         self.backend = backend
         self.library = library or Library()
         self.rate = float(rate)
@@ -195,6 +202,7 @@ class Performer:
         self._running = False
         self._closed = False  # the event dispatcher runs until close()
         self._fault: BackendFault | None = None
+        self._estopped_in: str | None = None  # after an estop: the safe state it left
         self._pose = np.full(len(JOINTS), np.nan)
         self._velocity = np.zeros(len(JOINTS))
         # per-joint heat (styler.physics.heat) the next check starts from: the arm has rested
@@ -311,7 +319,13 @@ class Performer:
         # infeasible gesture is refused at once; a mood-styled one is styled again when it
         # starts if the mood has changed by then
         when = handle.when
-        prepared, _ = self._styled(handle, self.now)
+        try:
+            prepared, _ = self._styled(handle, self.now)
+        except Exception as e:  # a planning bug fails this request only
+            with self._lock:
+                self._performances[handle.id] = handle
+                self._fail(handle, e)
+            return handle
         if not self._accept(handle, prepared):
             return handle
         with self._lock:
@@ -334,6 +348,7 @@ class Performer:
         plan but not begun is taken out of it (what was committed after it is queued again,
         in order); one whose entry is already on its way to the loop stops smoothly as it
         starts."""
+        self._ensure_running()
         with self._lock:
             if handle in self._pending:
                 self._pending.remove(handle)
@@ -362,6 +377,7 @@ class Performer:
         """Set the standing emotion (None: neutral). It ramps in over `ramp` s for the idle
         motion and applies to the next gesture without its own emotion; `restyle="now"` also
         re-styles the rest of a playing mood-styled gesture."""
+        self._ensure_running()
         if emotion is not None:
             self.library.blend(emotion)
         if not (isinstance(intensity, int | float) and 0 <= intensity <= MAX_INTENSITY):
@@ -393,7 +409,9 @@ class Performer:
         self._stop_motion("stopped")
 
     def estop(self) -> str:
-        """The backend's safe state at once (hold or torque off); the performer ends."""
+        """The backend's safe state at once (hold or torque off); the performer ends and
+        refuses every later command with the reason (`state()` says "stopped_by": "estop" and
+        the "safe_state"). Always obeyed: once ended, the safe state is applied again."""
         with self._lock:
             self._running = False
         state = "safe state unknown: the control loop has gone"
@@ -407,6 +425,7 @@ class Performer:
                 self._end(handle, "cancelled", "emergency stop")
             self._plan.clear()
             self._pending.clear()
+            self._estopped_in = state
             self._emit("stopped", None, state=state, emergency=True)
         return state
 
@@ -442,18 +461,40 @@ class Performer:
                 "backend": self.backend.name,
                 "running": self._running,
                 "fault": self._fault.message if self._fault else None,
+                **self._ended_state(),
                 "prepared_ahead": list(self.ahead),
                 "replans": self.replans,
                 "outrun": self.outrun,
                 "t": self.now,
             }
 
+    def _ended_state(self) -> dict[str, Any]:
+        """What ended the performer ("stopped_by": "estop", "fault" or None), the state it left
+        the arm in ("safe_state") and, if it has ended, why nothing is accepted ("ended")."""
+        if self._fault is not None:
+            by, safe = "fault", self._fault.safe_state
+        elif self._estopped_in is not None:
+            by, safe = "estop", self._estopped_in
+        else:
+            by = safe = None
+        return {"stopped_by": by, "safe_state": safe,
+                "ended": None if self._running or by is None else self._ended_because()}
+
     # ---- planning -----------------------------------------------------------------------
 
     def _ensure_running(self) -> None:
+        """InputError (field "performer": the server's 503) with why nothing is accepted."""
         if not self._running:
-            reason = self._fault.message if self._fault else "the performer is not running"
-            raise InputError(reason, field="performer")
+            raise InputError(self._ended_because(), field="performer")
+
+    def _ended_because(self) -> str:
+        """Why the performer does not run, and how to go on: one line."""
+        if self._fault is not None:
+            return self._fault.message
+        if self._estopped_in is not None:
+            return (f"stopped by an emergency stop ({self._estopped_in}); start the performer "
+                    "again (restart styler serve) to resume")
+        return "the performer is not running"
 
     @lru_cache(maxsize=512)  # noqa: B019 (one performer per process, the cache is its own)
     def _prepared(self, gesture: str, emotion: str, intensity: float) -> Prepared:
@@ -701,20 +742,42 @@ class Performer:
         lead = max(self.lead_ticks, math.ceil(PLANNING_MARGIN * self._planning * self.rate))
         while self._running:
             began = time.perf_counter()
-            late = self._try_commit(cut_in, lead)
+            with self._lock:
+                handle = self._pending[0] if self._pending else None
+            if handle is None:
+                return
+            try:
+                late = self._try_commit(handle, cut_in, lead)
+            except Exception as e:  # a planning bug fails this gesture, and only it
+                with self._lock:
+                    self._fail(handle, e)
+                return
             self._planning = 0.8 * self._planning + 0.2 * (time.perf_counter() - began)
             if not late:
                 return
             self.replans += 1
             lead = max(lead + 1, math.ceil(PLANNING_MARGIN * late) + 1)
 
-    def _try_commit(self, cut_in: bool, lead: int) -> int | None:
-        """One try of `_commit_next` splicing `lead` ticks ahead; the ticks planning took if
-        it must be tried again, else None."""
+    def _fail(self, handle: Performance, error: Exception) -> None:
+        """Planning `handle` raised (lock held): it ends failed (a `failed` event with the
+        error), or a re-styling goes on as it was styled; the performer runs on."""
+        if handle.reason == "restyled" and handle in self._pending:
+            self._pending.remove(handle)
+            handle.reason = ""
+            self._playing = handle
+            self._emit("mood", handle, restyled=False, reason=f"the re-styling of {handle.id} "
+                       f"failed ({error!r}); it goes on as it was")
+            return
+        with contextlib.suppress(ValueError):
+            self._pending.remove(handle)
+        self._end(handle, "failed", f"planning failed: {error!r}")
+
+    def _try_commit(self, handle: Performance, cut_in: bool, lead: int) -> int | None:
+        """One try of `_commit_next` for `handle` (the first pending) splicing `lead` ticks
+        ahead; the ticks planning took if it must be tried again, else None."""
         with self._lock:
-            if not self._pending:
+            if not self._pending or self._pending[0] is not handle:
                 return
-            handle = self._pending[0]
             planned_at = self._tick
             splice = self._tick + lead
             if not cut_in:
@@ -724,23 +787,29 @@ class Performer:
             state = self._splice_state(splice)
             warm = self._heat_at(splice, state[0])
         prepared, mood_name = self._styled(handle, self.now + HORIZON)
+        restyled = handle.reason == "restyled"
         with self._lock:
             if handle not in self._pending:
                 return  # cancelled meanwhile
+            if prepared.playable is None and restyled:
+                self._keep_styling(handle, prepared.report)
+                return
             if prepared.playable is None:
                 self._pending.remove(handle)
-            if not self._accept(handle, prepared):
+                self._accept(handle, prepared)  # refuses it
                 return
         body = self._samples(prepared.playable)
         # a queued gesture blends too: it may cut the idle motion mid-breath, and the
         # shortest bridge within the speed limits can need any acceleration (torque)
         blend_time = handle.blend
-        if handle.reason == "restyled":  # join the new styling a blend after where it had got
+        skip = 0
+        if restyled:  # join the new styling a blend after where it had got
             blend_time = max(blend_time, RESTYLE_BLEND)
-            skip = round(handle._progress * len(body) + blend_time * self.rate)
-            body = body[min(len(body) - 2, skip):]
+            skip = min(len(body) - 2, round(handle._progress * len(body)
+                                            + blend_time * self.rate))
+            body = body[skip:]
         entry, report, why = self._find_entry(state, body, blend_time, warm)
-        if (entry is None or not report.feasible) and cut_in and handle.reason != "restyled" \
+        if (entry is None or not report.feasible) and cut_in and not restyled \
                 and lead < LEAVE_WITHIN * self.rate:
             return lead  # no way out of the present motion here: a few ticks later
         if entry is None:
@@ -754,7 +823,7 @@ class Performer:
         with self._lock:
             if handle not in self._pending:
                 return
-            if not report.feasible and handle.reason == "restyled":
+            if not report.feasible and restyled:
                 self._keep_styling(handle, report)
                 return
             if not report.feasible:
@@ -767,11 +836,13 @@ class Performer:
                     > 1e-9:  # planning took longer than the lead, or the plan changed under us
                 return late
             offset = len(entry_goals)
-            restyled = handle.reason == "restyled"
-            events = [] if restyled else [(0, {"event": "started"})]  # re-styled: plays on
-            events += [(offset + round(m["t"] * self.rate),  # "t" of the event: when it passed
-                        {"event": "marker", "name": m["name"], "at": m["t"]})
-                       for m in handle.markers]
+            played, marks = self._as_played(handle, prepared, mood_name, splice, offset,
+                                           skip)
+            # re-styled: it plays on (no "started"); "t" of a marker event: when it passed
+            events = [] if restyled else [(0, {"event": "started", "entry": offset / self.rate,
+                                               **played})]
+            events += [(offset + k, {"event": "marker", "name": name, "at": at})
+                       for k, name, at in marks]
             events.append((offset + len(body) - 1, {"event": "done"}))
             replaced = [seg.performance for seg in self._plan if cut_in and seg.end > splice
                         and seg.performance not in (None, handle) and not seg.performance.ended]
@@ -782,14 +853,36 @@ class Performer:
             self._pending.remove(handle)
             for other in replaced:
                 self._end(other, "cancelled", f"cut in by {handle.id}")
-            handle.entry = offset / self.rate
-            if mood_name:
-                handle.emotion = f"mood:{mood_name}"
+            handle.emotion, handle.duration = played["emotion"], played["duration"]
+            handle.markers = [dict(m) for m in played["markers"]]
             if restyled:
                 self._playing = handle
+                self._emit("mood", handle, restyled=True, **played)
+            else:
+                handle.entry = offset / self.rate
+                handle._body_start = splice + offset
             handle.reason = ""
             self._heated(report, splice + len(goals))
             self._idle_paused = False
+
+    def _as_played(self, handle: Performance, prepared: Prepared, mood_name: str, splice: int,
+                   offset: int, skip: int) -> tuple[dict[str, Any], list[tuple[int, str, float]]]:
+        """What a commit at tick `splice` plays of `handle`: an entry of `offset` goals, then
+        the styled gesture from its goal `skip` on. Returns {"emotion", "duration", "markers"}
+        as played, times in s from the gesture's first frame (for a re-styled rest, the first
+        styling's, whose markers before the splice are kept), and the markers to come as
+        (goal of the segment after the entry, name, s from the gesture's first frame)."""
+        at = splice + offset
+        start = handle._body_start if handle.reason == "restyled" else at
+        shift = (at - skip - start) / self.rate  # s of the gesture before the styled one's 0
+        ahead = [(k - skip, name, t + shift) for name, t in markers(prepared.playable)
+                 if (k := round(t * self.rate)) >= skip]
+        kept = [m for m in handle.markers if m["t"] < (splice - start) / self.rate] \
+            if handle.reason == "restyled" else []
+        played = {"emotion": f"mood:{mood_name}" if mood_name else handle.emotion,
+                  "duration": prepared.playable.duration + shift,
+                  "markers": kept + [{"name": name, "t": t} for _, name, t in ahead]}
+        return played, ahead
 
     def _restyle(self, handle: Performance) -> None:
         """Re-style the rest of a playing mood-styled gesture under the new mood: it is
@@ -797,8 +890,8 @@ class Performer:
         seg = next((s for s in self._plan if s.performance is handle), None)
         if seg is None:
             return
-        body_start = seg.start + round((handle.entry or 0.0) * self.rate)
-        done = (self._tick + self.lead_ticks - body_start) / max(len(seg.goals), 1)
+        played = (self._tick + self.lead_ticks - handle._body_start) / self.rate
+        done = played / max(handle.duration or 0.0, 1.0 / self.rate)  # share, as played
         handle._progress = min(max(done, 0.0), 1.0)
         handle.reason = "restyled"
         self._pending.appendleft(handle)
@@ -902,8 +995,11 @@ class Performer:
                     self._commit_next()
                 elif idle and remaining < HORIZON:
                     self._commit_idle()
-            except Exception as e:  # a planning bug must not kill the runtime silently
-                self._emit("fault", None, kind="planner", message=f"planner: {e!r}")
+            except Exception as e:  # a bug of the idle motion: said once, not every wake
+                with self._lock:
+                    self._idle_paused = True
+                self._emit("fault", None, kind="planner", message=f"planner: {e!r}; no idle "
+                           "motion until the next gesture")
 
     def _commit_idle(self) -> None:
         blend, _ = self._mood_blend(self.now + HORIZON)

@@ -13,7 +13,9 @@ which every endpoint is one `Performer` call.
     WS   /events                      every performer event as one JSON object per message
 
 Every error is `{"error": "one line"}`: 400 bad input (naming the valid choices), 404 unknown
-id or path, 503 the performer has ended (after a fault or an estop; /state says which).
+id or path, 500 a request whose planning failed (a bug; the performer runs on), 503 the
+performer has ended (after a fault or an estop: every command but /estop, with the same reason;
+/state says which, "stopped_by" and "safe_state").
 """
 
 from __future__ import annotations
@@ -125,6 +127,8 @@ def _handle(handle: Performance) -> dict[str, Any]:
 def _performance(handle: Performance) -> JSONResponse:
     """A fresh or refused handle as the reply of POST /perform."""
     doc = _handle(handle)
+    if handle.state == "failed":  # planning it raised: a bug, this request's only
+        return _reply({**doc, "error": handle.reason}, 500)
     if handle.state != "refused":
         return _reply(doc, 202)
     doc["error"] = handle.reason
@@ -195,7 +199,7 @@ def create_app(performer: Performer) -> FastAPI:
     @app.post("/performances/{performance_id}/cancel")
     def cancel(performance_id: str) -> JSONResponse:
         handle = performer.performance(performance_id)
-        handle.cancel()
+        performer.cancel(handle)
         return _reply(_handle(handle))
 
     @app.post("/mood")
@@ -274,7 +278,11 @@ def is_loopback(host: str) -> bool:
 
 def listen(host: str, port: int, allow_remote: bool = False) -> socket.socket:
     """A bound, listening TCP socket; InputError for a host beyond this machine without
-    `allow_remote`, or an address that cannot be had."""
+    `allow_remote`, a port beyond 0..65535 (0: any free one, which `serve` prints), or an
+    address that cannot be had."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise InputError(f"must be 1 to 65535 (or 0: any free port), got {port!r}",
+                         field="--http-port")
     if not is_loopback(host) and not allow_remote:
         raise InputError(f"{host} would accept connections from other machines, and the API "
                          "moves the arm without authentication; add --allow-remote to mean it",
@@ -364,7 +372,9 @@ def _settle(performer: Performer) -> str:
     after a fault, the state the fault left it in. One sentence."""
     state = performer.state()
     if not state["running"]:
-        return f"the performer had ended: {state['fault'] or 'emergency stop'}"
+        if state["stopped_by"] == "estop":
+            return f"the performer had ended: emergency stop; {state['safe_state']}"
+        return f"the performer had ended: {state['fault'] or 'not started'}"
     done = threading.Event()
     q = performer.subscribe()
     waiter = threading.Thread(target=_wait_for, args=(q, "stopped", done), daemon=True)
