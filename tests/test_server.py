@@ -662,3 +662,30 @@ def test_no_goal_outside_the_joint_ranges_on_the_wire_nor_in_the_log(served, bus
     # the log is what went on the wire, cycle for cycle
     n = min(len(wire), len(logged))
     assert n > 200 and (logged[:n] == wire[:n]).all()
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--sim", "--http-port", "70000"), "--http-port: must be 1 to 65535"),
+    (("--sim", "--http-port", "-1"), "--http-port: must be 1 to 65535"),
+    (("--sim", "--port", "/dev/pts/0"), "--port: only with --hw"),
+    (("--sim", "--baud", "57600"), "--baud: only with --hw"),
+    (("--sim", "--config", "x.toml"), "--config: only with --hw"),
+    (("--sim", "--log", "nodir/x.jsonl"), "--log: nodir/x.jsonl: folder nodir does not exist"),
+    (("--sim", "--rate", "1e9"), "--rate: must be 10 to 500 Hz"),
+    (("--sim", "--rate", "0"), "--rate: must be 10 to 500 Hz"),
+], ids=["port-high", "port-negative", "serial-port", "baud", "config", "log", "rate", "rate0"])
+def test_options_that_do_not_apply_or_are_out_of_range_are_one_line(args, words):
+    """As `play` refuses them (the same checks): nothing starts, one line, exit 2."""
+    code, out, err = run_serve(*args, "--no-prepare-ahead")
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert "listening" not in out
+
+
+def test_port_0_listens_on_a_free_port_it_can_name():
+    from styler.runtime.server import listen
+
+    sock = listen("127.0.0.1", 0)
+    try:
+        assert sock.getsockname()[1] > 0
+    finally:
+        sock.close()

@@ -375,6 +375,10 @@ HW_ONLY = {"port": "--port", "baud": "--baud", "config": "--config", "log": "--l
            "end": "--end", "torque_off_at_end": "--torque-off-at-end"}
 
 
+SERVE_HW_ONLY = {dest: HW_ONLY[dest] for dest in ("port", "baud", "config")}
+"""The options of the arm that `serve` has (its --log is for both backends)."""
+
+
 def _only_with(args: argparse.Namespace, options: dict[str, str], where: str) -> None:
     for dest, option in options.items():
         if getattr(args, dest) not in (None, False):
@@ -524,6 +528,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     if not (args.sim or args.hw):
         raise InputError("say what to drive: --sim (MuJoCo) or --hw (the servos)",
                          field="serve")
+    if args.sim:  # as play: an option of the arm's is refused in simulation, not ignored
+        _only_with(args, SERVE_HW_ONLY, "--hw")
+    _output(args.log, "--log")
     return serve(sim=args.sim, port=args.port, config=args.config, baud=args.baud,
                  rate=args.rate, http_host=args.http_host, http_port=args.http_port,
                  log=args.log, idle=not args.no_idle,
@@ -739,11 +746,12 @@ def _add_serve_command(command) -> None:
     where.add_argument("--sim", action="store_true", help="MuJoCo in real time")
     where.add_argument("--hw", action="store_true", help="the Dynamixel servos")
     p.add_argument("--rate", metavar="HZ", type=float, default=100.0,
-                   help="goal rate of the control loop (default 100)")
+                   help="goal rate of the control loop, 10 to 500 (default 100; "
+                   "styler.runtime.performer's MIN_RATE, MAX_RATE)")
     p.add_argument("--http-host", metavar="HOST", default="127.0.0.1",
                    help="address to listen on (default 127.0.0.1: this machine only)")
     p.add_argument("--http-port", metavar="N", type=int, default=8765,
-                   help="TCP port (default 8765)")
+                   help="TCP port, 1 to 65535 (default 8765; 0: any free one, printed)")
     p.add_argument("--allow-remote", action="store_true",
                    help="allow an --http-host beyond this machine (the API has no login)")
     p.add_argument("--log", default=None,
