@@ -14,7 +14,7 @@ up for longer than the lead) is refused by the loop whole and made again further
 Every segment enters from the plan's own state at its splice tick (pose, velocity and
 acceleration) through a quintic bridge (styler.motion.transition), so a cut-in, a queue or a
 stop never jumps in position or speed. When nothing plays, breaths (styler.runtime.idle) styled
-by the mood fill the plan. Events ("queued", "started", "marker", "done", "cancelled",
+by the mood fill the plan. Events ("queued", "started", "marker", "done", "cancelled", "failed",
 "refused", "mood", "stopped", "fault") go to every subscriber's queue, never blocking the loop.
 """
 
