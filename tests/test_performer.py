@@ -345,6 +345,8 @@ def test_started_says_the_entry_so_a_marker_lands_at_started_plus_entry_plus_its
     assert contact == knock.markers[0] and marker["at"] == contact["t"]
     expected = round((started["entry"] + contact["t"]) * performer.rate)
     assert 0 <= marker["tick"] - started["tick"] - expected <= ONE_TICK
+    wave = performer.perform("wave", "happy", when="now")  # a cut-in: known in the answer
+    assert wave.entry is not None and wave.entry > 0
 
 
 def test_a_gesture_that_takes_the_mood_says_what_it_plays_when_it_starts(performer):

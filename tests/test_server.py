@@ -460,6 +460,29 @@ def test_serve_sim_plays_in_mujoco(tmp_path, gestures):
     assert_within_speed(ticks, unit=1.0)
 
 
+def test_after_an_estop_every_command_answers_503_with_the_reason(tmp_path, gestures):
+    """The e-stopped performer says so in /state (by what, the arm's safe state) and refuses
+    /perform, /mood, /stop and a cancel alike; /estop is obeyed again."""
+    server = Server(tmp_path, "--sim")
+    try:
+        handle = server.perform(gesture=gestures["nod"], emotion="neutral")
+        code, stopped = server.post("/estop")
+        assert code == 200 and stopped["stopped_by"] == "estop" and stopped["safe_state"]
+        state = server.get("/state")[1]
+        assert not state["running"] and state["fault"] is None
+        assert state["stopped_by"] == "estop" and state["safe_state"] == stopped["safe_state"]
+        assert "emergency stop" in state["ended"] and "restart styler serve" in state["ended"]
+        for path, body in (("/perform", {"gesture": gestures["nod"]}), ("/stop", None),
+                           ("/mood", {"emotion": "sad"}),
+                           (f"/performances/{handle['id']}/cancel", None)):
+            code, doc = server.post(path, body)
+            assert (code, doc["error"]) == (503, state["ended"]), path
+        assert server.post("/estop")[0] == 200
+    finally:
+        code, out, err = server.finish(signal.SIGTERM)
+    assert code == 143 and "emergency stop" in out.splitlines()[-1], err
+
+
 def run_serve(*args: str) -> tuple[int, str, str]:
     proc = subprocess.run([sys.executable, "-m", "styler.cli", "serve", *args], cwd=REPO,
                           env=env(), capture_output=True, text=True, timeout=WAIT)

@@ -164,7 +164,7 @@ def create_app(performer: Performer) -> FastAPI:
     @app.exception_handler(InputError)
     async def bad_input(request: Request, exc: InputError) -> JSONResponse:
         if exc.field == "performer":
-            return _error(exc.message, 503)
+            return _error(exc.problem, 503)  # the reason, as /state "ended" says it
         return _error(exc.message, 404 if exc.field == "id" else 400, field=exc.field)
 
     @app.exception_handler(HTTPException)
