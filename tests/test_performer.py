@@ -414,6 +414,19 @@ def test_a_planning_error_fails_that_gesture_only(performer, monkeypatch):
     assert performer.perform("knock").wait(WAIT) == "done"
 
 
+def test_a_request_whose_styling_raises_is_answered_failed(performer, monkeypatch):
+    """The caller's own thread styles a request: an error there is that request's (failed,
+    with the error), not the caller's exception or the runtime's."""
+    events = performer.subscribe()
+    styled = performer._styled
+    monkeypatch.setattr(performer, "_styled", lambda *a: (_ for _ in ()).throw(MemoryError()))
+    bad = performer.perform("wave")
+    assert bad.state == "failed" and "MemoryError" in bad.reason
+    assert next_event(events, "failed", bad.id)["reason"] == bad.reason
+    monkeypatch.setattr(performer, "_styled", styled)
+    assert performer.perform("knock").wait(WAIT) == "done"
+
+
 def test_an_idle_motion_that_cannot_be_planned_is_one_fault_not_a_loop(performer, monkeypatch):
     events = performer.subscribe()
 
