@@ -12,6 +12,7 @@ from styler.runtime.backends import Feedback
 
 class StallingBackend:
     name = "stalling"
+    max_rate = 1000.0
 
     def __init__(self, joints: int, stall_at: float, seconds: float):
         self.joints, self.stall_at, self.seconds = joints, stall_at, seconds

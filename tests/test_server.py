@@ -494,6 +494,29 @@ def test_serve_sim_plays_in_mujoco(tmp_path, gestures):
     assert_within_speed(ticks, unit=1.0)
 
 
+def test_after_an_estop_every_command_answers_503_with_the_reason(tmp_path, gestures):
+    """The e-stopped performer says so in /state (by what, the arm's safe state) and refuses
+    /perform, /mood, /stop and a cancel alike; /estop is obeyed again."""
+    server = Server(tmp_path, "--sim")
+    try:
+        handle = server.perform(gesture=gestures["nod"], emotion="neutral")
+        code, stopped = server.post("/estop")
+        assert code == 200 and stopped["stopped_by"] == "estop" and stopped["safe_state"]
+        state = server.get("/state")[1]
+        assert not state["running"] and state["fault"] is None
+        assert state["stopped_by"] == "estop" and state["safe_state"] == stopped["safe_state"]
+        assert "emergency stop" in state["ended"] and "restart styler serve" in state["ended"]
+        for path, body in (("/perform", {"gesture": gestures["nod"]}), ("/stop", None),
+                           ("/mood", {"emotion": "sad"}),
+                           (f"/performances/{handle['id']}/cancel", None)):
+            code, doc = server.post(path, body)
+            assert (code, doc["error"]) == (503, state["ended"]), path
+        assert server.post("/estop")[0] == 200
+    finally:
+        code, out, err = server.finish(signal.SIGTERM)
+    assert code == 143 and "emergency stop" in out.splitlines()[-1], err
+
+
 def run_serve(*args: str) -> tuple[int, str, str]:
     proc = subprocess.run([sys.executable, "-m", "styler.cli", "serve", *args], cwd=REPO,
                           env=env(), capture_output=True, text=True, timeout=WAIT)
@@ -698,3 +721,30 @@ def test_no_goal_outside_the_joint_ranges_on_the_wire_nor_in_the_log(served, bus
     # the log is what went on the wire, cycle for cycle
     n = min(len(wire), len(logged))
     assert n > 200 and (logged[:n] == wire[:n]).all()
+
+
+@pytest.mark.parametrize("args, words", [
+    (("--sim", "--http-port", "70000"), "--http-port: must be 1 to 65535"),
+    (("--sim", "--http-port", "-1"), "--http-port: must be 1 to 65535"),
+    (("--sim", "--port", "/dev/pts/0"), "--port: only with --hw"),
+    (("--sim", "--baud", "57600"), "--baud: only with --hw"),
+    (("--sim", "--config", "x.toml"), "--config: only with --hw"),
+    (("--sim", "--log", "nodir/x.jsonl"), "--log: nodir/x.jsonl: folder nodir does not exist"),
+    (("--sim", "--rate", "1e9"), "--rate: must be 10 to 500 Hz for the sim backend"),
+    (("--sim", "--rate", "0"), "--rate: must be 10 to 500 Hz for the sim backend"),
+], ids=["port-high", "port-negative", "serial-port", "baud", "config", "log", "rate", "rate0"])
+def test_options_that_do_not_apply_or_are_out_of_range_are_one_line(args, words):
+    """As `play` refuses them (the same checks): nothing starts, one line, exit 2."""
+    code, out, err = run_serve(*args, "--no-prepare-ahead")
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert "listening" not in out
+
+
+def test_port_0_listens_on_a_free_port_it_can_name():
+    from styler.runtime.server import listen
+
+    sock = listen("127.0.0.1", 0)
+    try:
+        assert sock.getsockname()[1] > 0
+    finally:
+        sock.close()

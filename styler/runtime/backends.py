@@ -24,7 +24,14 @@ import numpy as np
 
 from hw.bus import Bus, BusError
 from hw.config import ArmConfig, load_config
-from hw.stream import HEALTH_EVERY, _Fault, _state_message, _Supervisor, stop_after_fault
+from hw.stream import (
+    HEALTH_EVERY,
+    MAX_STREAM_RATE,
+    _Fault,
+    _state_message,
+    _Supervisor,
+    stop_after_fault,
+)
 from styler.robot.arm import Arm, load_arm
 
 PORT_ERRORS = (OSError, termios.error)
@@ -56,6 +63,7 @@ class Backend(Protocol):
     """What the performer's control loop drives."""
 
     name: str
+    max_rate: float  # Hz, the fastest goal rate it can follow
 
     def open(self) -> np.ndarray:
         """Connect and set up; returns the arm's present pose (rad)."""
@@ -76,6 +84,7 @@ class SimBackend:
     the goals (the MJCF's kp, torque limits and back-EMF damping are the servo model)."""
 
     name = "sim"
+    max_rate = 500.0  # MuJoCo steps the arm every 2 ms (models/arm9.xml)
 
     def __init__(self, arm: Arm | None = None, rested: bool = True, *,
                  log: str | Path | None = None):
@@ -145,6 +154,7 @@ class HwBackend:
     configured safe state before BackendFault is raised."""
 
     name = "hw"
+    max_rate = MAX_STREAM_RATE  # what a bus cycle of nine servos allows, as play --hw
 
     def __init__(self, port: str | None = None, *, config: str | Path | None = None,
                  baud: int | None = None, log: str | Path | None = None):
