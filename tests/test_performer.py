@@ -427,6 +427,21 @@ def test_a_request_whose_styling_raises_is_answered_failed(performer, monkeypatc
     assert performer.perform("knock").wait(WAIT) == "done"
 
 
+def test_a_request_that_cannot_be_styled_fails_with_its_one_line_reason(performer, monkeypatch):
+    """Bad input found while styling (e.g. a tempo off by orders of magnitude) is the request's
+    error in its own words, marked invalid (HTTP 400), not a planning bug (500)."""
+    from styler.errors import InputError
+
+    def too_long(*args):
+        raise InputError("the styled motion would last 3e+06 s", source="emotion 'slow'")
+
+    monkeypatch.setattr(performer, "_styled", too_long)
+    bad = performer.perform("wave")
+    assert (bad.state, bad.refusal) == ("failed", "invalid")
+    assert bad.reason == "emotion 'slow': the styled motion would last 3e+06 s"
+    assert performer.state()["running"]
+
+
 def test_an_idle_motion_that_cannot_be_planned_is_one_fault_not_a_loop(performer, monkeypatch):
     events = performer.subscribe()
 

@@ -33,7 +33,7 @@ class Performance:
     duration: float | None = None
     markers: list[dict[str, Any]] = field(default_factory=list)
     reason: str = ""  # why it was refused, cancelled or failed
-    refusal: str = ""  # "busy" or "infeasible" when refused
+    refusal: str = ""  # "busy" or "infeasible" when refused; "invalid": failed on bad input
     violations: list[dict[str, Any]] = field(default_factory=list)
     entry: float | None = None  # s of transition before the gesture, once committed
     _done: threading.Event = field(default_factory=threading.Event, repr=False)

@@ -770,6 +770,10 @@ class Performer:
             return
         with contextlib.suppress(ValueError):
             self._pending.remove(handle)
+        if isinstance(error, InputError):  # the request's gesture or emotion, not a bug
+            handle.refusal = "invalid"
+            self._end(handle, "failed", error.message)
+            return
         self._end(handle, "failed", f"planning failed: {error!r}")
 
     def _try_commit(self, handle: Performance, cut_in: bool, lead: int) -> int | None:

@@ -12,8 +12,9 @@ which every endpoint is one `Performer` call.
     POST /stop                        smooth stop, queue cleared; POST /estop: the safe state
     WS   /events                      every performer event as one JSON object per message
 
-Every error is `{"error": "one line"}`: 400 bad input (naming the valid choices), 404 unknown
-id or path, 500 a request whose planning failed (a bug; the performer runs on), 503 the
+Every error is `{"error": "one line"}`: 400 bad input (naming the valid choices; also a gesture
+and emotion that cannot be styled together, e.g. a tempo off by orders of magnitude), 404
+unknown id or path, 500 a request whose planning failed (a bug; the performer runs on), 503 the
 performer has ended (after a fault or an estop: every command but /estop, with the same reason;
 /state says which, "stopped_by" and "safe_state").
 """
@@ -127,8 +128,8 @@ def _handle(handle: Performance) -> dict[str, Any]:
 def _performance(handle: Performance) -> JSONResponse:
     """A fresh or refused handle as the reply of POST /perform."""
     doc = _handle(handle)
-    if handle.state == "failed":  # planning it raised: a bug, this request's only
-        return _reply({**doc, "error": handle.reason}, 500)
+    if handle.state == "failed":  # planning it raised: bad input, or a bug (this request's only)
+        return _reply({**doc, "error": handle.reason}, 400 if handle.refusal == "invalid" else 500)
     if handle.state != "refused":
         return _reply(doc, 202)
     doc["error"] = handle.reason
