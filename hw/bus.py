@@ -162,8 +162,12 @@ class _Port(PortHandler):
             if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK):
                 raise InputError("in use by another process", source=self.port_name) from None
             raise
+        try:
+            self.ser.reset_input_buffer()
+        except BaseException:  # not left open, and locked, behind an error
+            self.ser.close()
+            raise
         self.is_open = True
-        self.ser.reset_input_buffer()
         self.tx_time_per_byte = (1000.0 / self.baudrate) * 10.0
         return True
 

@@ -427,6 +427,18 @@ def test_a_request_whose_styling_raises_is_answered_failed(performer, monkeypatc
     assert performer.perform("knock").wait(WAIT) == "done"
 
 
+def test_a_late_planning_error_leaves_a_committed_gesture_playing(performer):
+    """Two threads may plan the same request (a cut-in's and the planner's): an error from the
+    one that lost, after the other committed it, does not fail what plays."""
+    events = performer.subscribe()
+    handle = performer.perform("wave")
+    next_event(events, "started", handle.id)
+    with performer._lock:
+        performer._fail(handle, MemoryError("the other thread's try"))
+    assert handle.state == "playing"
+    assert handle.wait(WAIT) == "done"
+
+
 def test_a_request_that_cannot_be_styled_fails_with_its_one_line_reason(performer, monkeypatch):
     """Bad input found while styling (e.g. a tempo off by orders of magnitude) is the request's
     error in its own words, marked invalid (HTTP 400), not a planning bug (500)."""

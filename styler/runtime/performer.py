@@ -760,7 +760,10 @@ class Performer:
 
     def _fail(self, handle: Performance, error: Exception) -> None:
         """Planning `handle` raised (lock held): it ends failed (a `failed` event with the
-        error), or a re-styling goes on as it was styled; the performer runs on."""
+        error), or a re-styling goes on as it was styled; the performer runs on. Unless another
+        thread committed it meanwhile: then it plays on, checked, and the error is moot."""
+        if handle not in self._pending and any(s.performance is handle for s in self._plan):
+            return
         if handle.reason == "restyled" and handle in self._pending:
             self._pending.remove(handle)
             handle.reason = ""
