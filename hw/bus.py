@@ -41,7 +41,7 @@ from dynamixel_sdk.protocol2_packet_handler import (
 
 from hw import units
 from hw.config import ArmConfig
-from hw.protocol import STUFF_MARK, crc16
+from hw.protocol import HEADER, STUFF_MARK, crc16
 from styler.errors import InputError
 from styler.robot.servos import SERVO_BY_MODEL_NUMBER, SERVOS
 
@@ -314,6 +314,12 @@ def _timed_out(conn: Connection) -> bool:
     """Whether the last receive ended at its packet timeout (the SDK zeroes the timeout then)
     rather than on a whole packet: its bytes, if any, were cut off by the deadline."""
     return conn.port.packet_timeout == 0
+
+
+def _begins_header(packet: bytes) -> bool:
+    """Whether `packet` starts as a Protocol 2.0 status packet does (FF FF FD 00), as far as
+    it goes."""
+    return len(packet) > 0 and packet[:4] == HEADER[:len(packet)]
 
 
 def _field(eeprom: bytes, address: int, size: int) -> int:
@@ -782,8 +788,9 @@ class Bus:
                   and packet[5] | packet[6] << 8 == 1 + step * len(ids))
         if not header:
             # a whole, valid status packet that is not this reply (one to an earlier request,
-            # late), or bytes cut off by the deadline: a timeout, not noise
-            late = result == COMM_SUCCESS or _timed_out(c)
+            # late), or a reply cut off by the deadline after its header began: a timeout;
+            # bytes that never began a header until the deadline are noise
+            late = result == COMM_SUCCESS or (_timed_out(c) and _begins_header(packet))
             group.failure, group.failed_id = "timeout" if late else "corrupt", ids[0]
             return group
         cut = len(packet) < 7 + (packet[5] | packet[6] << 8) and _timed_out(c)

@@ -1,13 +1,16 @@
-"""A backend for the control loop's tests: it takes every goal at once, except the first whose
-first joint reaches `stall_at` rad: there it stalls (a bus or a machine held the loop up)."""
+"""Backends for the control loop's tests, which live here (the loop imports them in its own
+process): one that takes every goal at once, except the first whose first joint reaches
+`stall_at` rad: there it stalls (a bus or a machine held the loop up); one whose first safe
+stop is held."""
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
 
-from styler.runtime.backends import Feedback
+from styler.runtime.backends import Feedback, SimBackend
 
 
 class StallingBackend:
@@ -32,3 +35,19 @@ class StallingBackend:
 
     def close(self) -> None:
         pass
+
+
+class HeldStopBackend(SimBackend):
+    """The arm in MuJoCo whose first safe stop is held until the file `release` exists (a
+    stuck bus, say); each safe stop says which one it was."""
+
+    def __init__(self, release: str):
+        super().__init__()
+        self.release, self.stops = release, 0
+
+    def safe_stop(self) -> str:
+        self.stops += 1
+        while self.stops == 1 and not os.path.exists(self.release):
+            time.sleep(0.01)
+        super().safe_stop()
+        return f"safe stop {self.stops}"

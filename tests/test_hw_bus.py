@@ -410,3 +410,43 @@ def test_a_late_reply_to_a_retried_read_does_not_answer_the_next_one():
         assert server.done and bus.firmware == dict.fromkeys(range(1, 10), FIRMWARE_VERSION)
     finally:
         server.close()
+
+
+class _Reply:
+    """A packet handler whose fast sync read gets `packet` with `result`, the port's packet
+    timeout spent (0, as the SDK leaves it) when `timed_out`."""
+
+    def __init__(self, packet: bytes, result: int, timed_out: bool):
+        self.packet, self.result, self.timed_out = packet, result, timed_out
+
+    def syncReadTx(self, port, *args):
+        return dxl.COMM_SUCCESS
+
+    def rxPacket(self, port, fast):
+        port.packet_timeout = 0 if self.timed_out else 5.0
+        return list(self.packet), self.result
+
+
+def _fast_read_failure(packet: bytes, result: int, timed_out: bool) -> str | None:
+    from types import SimpleNamespace
+
+    from hw.bus import Connection
+
+    bus = Bus(default_config(), "/dev/null")
+    port = SimpleNamespace(is_using=False, packet_timeout=5.0)
+    bus.conn = Connection(port, _Reply(packet, result, timed_out), "/dev/null", 1_000_000,
+                          1.0, ())
+    return bus._fast_read(132, 4, [1, 2]).failure
+
+
+def test_noise_before_the_deadline_is_garbled_a_cut_or_late_reply_is_a_timeout():
+    """What a fast read that got no reply of its own heard: bytes that never formed a header
+    (line noise, read until the deadline) are garbled; a reply that began with a header and
+    was cut off by the deadline, or a whole reply to another request, is a timeout."""
+    header = bytes([0xFF, 0xFF, 0xFD, 0x00])
+    noise = bytes([0x13, 0xFF, 0x7A, 0xFD, 0x02, 0x55])
+    assert _fast_read_failure(noise, dxl.COMM_RX_CORRUPT, timed_out=True) == "corrupt"
+    cut = header + bytes([0xFE, 0x13])  # the reply's header, the rest after the deadline
+    assert _fast_read_failure(cut, dxl.COMM_RX_CORRUPT, timed_out=True) == "timeout"
+    other = header + bytes([0x01, 0x08, 0x00, 0x55, 0x00, 0x30, 0x00, 0x00, 0x00, 0x00])
+    assert _fast_read_failure(other, dxl.COMM_SUCCESS, timed_out=False) == "timeout"

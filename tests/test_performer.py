@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import queue
+import threading
 import time
 
 import numpy as np
@@ -235,6 +236,75 @@ def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):
     assert wave.state == "done"
     assert (done["tick"] - started["tick"]) / performer.rate > neutral + (wave.entry or 0)
     assert within_speed(performer)
+
+
+def test_a_gesture_that_ends_while_its_restyling_is_planned_is_not_played_again(performer,
+                                                                              monkeypatch):
+    """Re-styled "now" near its end, a wave can end done before its re-styled rest is ready:
+    that rest is then dropped (the arm does not go back and play part of it again), nothing is
+    left playing, and an if_idle request is taken."""
+    events = performer.subscribe()
+    wave = performer.perform("wave")  # mood-styled: neutral now
+    next_event(events, "started", wave.id)
+    styling, release, tried = threading.Event(), threading.Event(), threading.Event()
+    styled, try_commit = performer._styled, performer._try_commit
+
+    def held_styling(*args):
+        styling.set()
+        assert release.wait(WAIT)
+        return styled(*args)
+
+    def one_try(*args):
+        try:
+            return try_commit(*args)
+        finally:
+            tried.set()
+
+    monkeypatch.setattr(performer, "_styled", held_styling)
+    monkeypatch.setattr(performer, "_try_commit", one_try)
+    performer.set_mood("sad", restyle="now")
+    assert styling.wait(WAIT)
+    assert wave.wait(WAIT) == "done"  # ended while its re-styling was being planned
+    release.set()
+    assert tried.wait(WAIT)
+    with performer._lock:
+        assert not any(s.performance is wave for s in performer._plan)
+        assert wave not in performer._pending
+    assert performer.state()["playing"] is None
+    monkeypatch.setattr(performer, "_styled", styled)
+    assert performer.perform("knock", when="if_idle").wait(WAIT) == "done"
+
+
+def test_cancelling_a_gesture_while_its_restyling_is_planned_stops_it(tmp_path, monkeypatch):
+    """A wave cancelled while its re-styled rest is being planned stops smoothly, as a playing
+    gesture does: its motion does not go on, nor the re-styled rest come in, after the stop."""
+    log = tmp_path / "goals.jsonl"
+    with Performer(SimBackend(log=log), idle=False, prepare_ahead=False) as performer:
+        events = performer.subscribe()
+        wave = performer.perform("wave")
+        next_event(events, "started", wave.id)
+        styling, release = threading.Event(), threading.Event()
+        styled = performer._styled
+
+        def held_styling(*args):
+            styling.set()
+            assert release.wait(WAIT)
+            return styled(*args)
+
+        monkeypatch.setattr(performer, "_styled", held_styling)
+        performer.set_mood("sad", restyle="now")
+        assert styling.wait(WAIT)
+        wave.cancel()
+        stopped = next_event(events, "stopped")
+        release.set()
+        assert wave.state == "cancelled" and wave.reason == "cancelled by the caller"
+        monkeypatch.setattr(performer, "_styled", styled)
+        bow = performer.perform("bow")  # the performer plays on
+        bow_started = next_event(events, "started", bow.id)
+        assert bow.wait(WAIT) == "done"
+    ticks, q = goals(log)
+    held = q[(ticks >= stopped["tick"]) & (ticks < bow_started["tick"])]
+    assert len(held) and np.ptp(held, axis=0).max() == 0.0
 
 
 def test_unknown_names_and_bad_options_queue_nothing(performer):
@@ -489,3 +559,25 @@ def test_the_servos_are_driven_no_faster_than_play_streams_them():
     assert MAX_STREAM_RATE < 300 <= SimBackend.max_rate
     with pytest.raises(InputError, match=f"to {MAX_STREAM_RATE:g} Hz for the hw backend"):
         Performer(HwBackend("/dev/nonexistent-port"), rate=300)
+
+
+def test_a_second_estop_reports_its_own_safe_state_not_a_late_answer_to_the_first(
+        tmp_path, monkeypatch):
+    """An e-stop whose safe stop is held past the wait says the state is unknown; the answer
+    that comes late is the first one's, and a second e-stop reports the second safe stop."""
+    from pathlib import Path
+
+    from stalling import HeldStopBackend
+
+    import styler.runtime.performer as performer_module
+
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).parent))  # the loop's process too
+    release = tmp_path / "release"
+    with Performer(HeldStopBackend(str(release)), idle=False, prepare_ahead=False) as performer:
+        wait = performer_module.ESTOP_WAIT
+        monkeypatch.setattr(performer_module, "ESTOP_WAIT", 0.2)  # the held stop: no answer
+        assert performer.estop() == "safe state unknown: the control loop did not answer"
+        monkeypatch.setattr(performer_module, "ESTOP_WAIT", wait)
+        release.touch()
+        assert performer.estop() == "safe stop 2"
+        assert performer.state()["safe_state"] == "safe stop 2"

@@ -241,7 +241,8 @@ class Loop:
             return None
 
     def send(self, *command: Any) -> bool:
-        """A command to the loop ("estop" or "close"); False if it has gone."""
+        """A command to the loop ("estop" or "close"; an "estop" may carry a number, which its
+        "estopped" answer repeats); False if it has gone."""
         with self._send_lock:
             return self._frame(command)
 
@@ -329,18 +330,18 @@ def _run(conn: Connection, shared: _Shared) -> None:
             if os.getppid() != parent:
                 os._exit(0)  # the performer died: leave the servos to their watchdog
             command = _obey(conn, ring, header, tick)
-            if command == "estop":
+            if command and command[0] == "estop":
                 header[ENDED] = 1
-                conn.send(("estopped", backend.safe_stop()))
+                conn.send(("estopped", backend.safe_stop(), *command[1:]))
                 break
-            if command == "close":
+            if command and command[0] == "close":
                 return
         conn.send(("ended",))
         while True:  # after a fault or an estop: answer until closed (no change is taken)
             command = _obey(conn, None, header, tick, wait=True)
-            if command == "estop":
-                conn.send(("estopped", backend.safe_stop()))
-            elif command == "close":
+            if command and command[0] == "estop":  # answered with its number, if it has one
+                conn.send(("estopped", backend.safe_stop(), *command[1:]))
+            elif command and command[0] == "close":
                 return
     except (EOFError, OSError):  # the socket: the performer died
         os._exit(0)
@@ -349,15 +350,15 @@ def _run(conn: Connection, shared: _Shared) -> None:
 
 
 def _obey(conn: Connection, ring: Ring | None, header: np.ndarray, tick: int,
-          wait: bool = False) -> str | None:
+          wait: bool = False) -> tuple | None:
     """Apply the goals the performer has sent, answering each change of the plan in the
-    header (refused without a ring: the loop has ended); returns "estop" or "close" if one
-    came (what follows it is read later). `wait`: block for the first message."""
+    header (refused without a ring: the loop has ended); returns an "estop" or "close"
+    command if one came (what follows it is read later). `wait`: block for the first message."""
     while wait or conn.poll():
         wait = False
         command = conn.recv()
         if command[0] != "goals":
-            return command[0]
+            return command
         guard, clear, writes = command[1:]
         taken, starved = ring.apply(tick, guard, clear, writes) if ring else (False, 0)
         header[STARVED] += starved

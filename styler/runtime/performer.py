@@ -189,7 +189,8 @@ class Performer:
         self._control: Loop | None = None
         self._written = 0  # the plan is in the loop's ring up to this tick
         self._stale = 0  # the ring holds cut goals up to this tick (see `_cut`)
-        self._estopped: queue.SimpleQueue = queue.SimpleQueue()
+        self._estopped: queue.SimpleQueue = queue.SimpleQueue()  # (number, safe state)
+        self._estops = 0  # e-stops asked so far: each waits for its own answer
         self._reports: queue.SimpleQueue = queue.SimpleQueue()  # the loop's, as read
         self.health: Feedback | None = None  # the backend's last servo health reading
         self._hold: np.ndarray | None = None  # goal held when the plan runs out
@@ -350,7 +351,11 @@ class Performer:
         starts."""
         self._ensure_running()
         with self._lock:
-            if handle in self._pending:
+            if handle in self._pending and handle.reason == "restyled":
+                self._pending.remove(handle)  # playing, its rest being re-styled: drop that
+                handle.reason = ""
+                self._playing = handle
+            elif handle in self._pending:
                 self._pending.remove(handle)
                 self._end(handle, "cancelled", "cancelled by the caller")
                 return
@@ -414,12 +419,11 @@ class Performer:
         the "safe_state"). Always obeyed: once ended, the safe state is applied again."""
         with self._lock:
             self._running = False
+            self._estops += 1
+            number = self._estops
         state = "safe state unknown: the control loop has gone"
-        if self._control is not None and self._control.send("estop"):
-            try:
-                state = self._estopped.get(timeout=ESTOP_WAIT)
-            except queue.Empty:
-                state = "safe state unknown: the control loop did not answer"
+        if self._control is not None and self._control.send("estop", number):
+            state = self._estop_answer(number)
         with self._lock:
             for handle in self._unfinished():
                 self._end(handle, "cancelled", "emergency stop")
@@ -428,6 +432,19 @@ class Performer:
             self._estopped_in = state
             self._emit("stopped", None, state=state, emergency=True)
         return state
+
+    def _estop_answer(self, number: int) -> str:
+        """The loop's answer to e-stop `number`: the safe state it left the backend in. An
+        answer to an earlier one (that timed out, or a fault's) is not this one's."""
+        deadline = time.monotonic() + ESTOP_WAIT
+        while (left := deadline - time.monotonic()) > 0:
+            try:
+                answered, state = self._estopped.get(timeout=left)
+            except queue.Empty:
+                break
+            if answered == number:
+                return state
+        return "safe state unknown: the control loop did not answer"
 
     def subscribe(self) -> queue.SimpleQueue:
         """A queue that receives every event from now on (dicts)."""
@@ -1087,8 +1104,8 @@ class Performer:
             self.health = report[1]
         elif kind == "fault":
             self._on_fault(BackendFault(*report[1:]))
-        elif kind == "estopped":
-            self._estopped.put(report[1])
+        elif kind == "estopped":  # (state, the e-stop's number; none for a fault's)
+            self._estopped.put((report[2] if len(report) > 2 else None, report[1]))
         elif kind == "ended":
             self.stopped.set()
         return last
@@ -1150,7 +1167,11 @@ class Performer:
             self._stop_motion("cancelled by the caller", requeue=True)  # on its way in
 
     def _end(self, handle: Performance, state: str, reason: str = "", **extra: Any) -> None:
+        """`handle` ends `state` (lock held): it leaves the queue (a re-styling of it still
+        being planned is dropped) and the playing slot, and its final event is sent."""
         if handle.finish(state, reason):
+            with contextlib.suppress(ValueError):
+                self._pending.remove(handle)
             if self._playing is handle:
                 self._playing = None
             if reason:

@@ -26,7 +26,7 @@ from dataclasses import replace
 import numpy as np
 
 from styler.errors import InputError
-from styler.robot.arm import CATEGORIES, JOINTS
+from styler.robot.arm import CATEGORIES, JOINTS, load_arm
 from styler.style import amplitude as amplitude_part
 from styler.style.components.holds import HoldsParams
 from styler.style.components.posture import PostureParams
@@ -39,9 +39,13 @@ AMPLITUDE_CAP = amplitude_part.RATIO_CAP
 """Largest amplitude factor (and inverse) of a group, given or accumulated over tunings: the
 cap of the learned amplitude ratios. The tempo factor is held to the learned TEMPO_CAP."""
 
-MAX_LEAN = 1.0
-"""Largest lean, rad: the chest's whole range of flexion (-0.3 to 0.7 rad); more is no lean the
-arm can make, and a number without a unit that large was surely meant in degrees."""
+def max_lean() -> float:
+    """Largest lean, rad: the chest's whole range of flexion in the arm model (1 rad); more is
+    no lean the arm can make, and a number without a unit that large was surely meant in
+    degrees."""
+    arm = load_arm()
+    k = JOINTS.index("sternum_flex")
+    return float(arm.upper[k] - arm.lower[k])
 
 GROUPS: dict[str, tuple[str, ...]] = {
     **{c: (c,) for c in CATEGORIES},
@@ -60,7 +64,7 @@ def angle(text: str) -> float:
         raise InputError(f"cannot read the angle {text!r}; write e.g. -3deg or 0.05rad",
                          field="lean")
     value = float(m.group(1))
-    if m.group(2) is None and math.isfinite(value) and abs(value) > MAX_LEAN:
+    if m.group(2) is None and math.isfinite(value) and abs(value) > max_lean():
         raise InputError(f"{value:g} is not a plausible lean in radians (degrees given? "
                          f"write e.g. {value:g}deg)", field="lean")
     return math.radians(value) if m.group(2) == "deg" else value
@@ -96,9 +100,10 @@ def tune(transform: Transform, *, tempo: float = 1.0,
         for c in GROUPS[group]:
             gains[c] *= _factor(f, "amplitude", AMPLITUDE_CAP,
                                 gains[c] * float(before.get(c, 1.0)), f"{group}")
-    if not (np.isfinite(lean) and abs(lean) <= MAX_LEAN):
-        raise InputError(f"lean must be an angle within ±{MAX_LEAN:g} rad "
-                         f"({math.degrees(MAX_LEAN):.0f}deg), not {lean:g}", field="lean")
+    limit = max_lean()
+    if not (np.isfinite(lean) and abs(lean) <= limit):
+        raise InputError(f"lean must be an angle within ±{limit:g} rad "
+                         f"({math.degrees(limit):.0f}deg), not {lean:g}", field="lean")
     e = transform.speed_emotional
     speed_e = SpeedTemplate(e.rho / tempo, e.rate, e.path_length)
     amp = {c: float(before.get(c, 1.0)) * gains[c] for c in CATEGORIES}
@@ -114,9 +119,9 @@ def tune(transform: Transform, *, tempo: float = 1.0,
         pose = components["posture"]
         shift = np.zeros(len(JOINTS)) if pose.tuned is None else pose.tuned.copy()
         shift[JOINTS.index("sternum_flex")] += lean
-        if abs(shift[JOINTS.index("sternum_flex")]) > MAX_LEAN:
+        if abs(shift[JOINTS.index("sternum_flex")]) > limit:
             raise InputError(f"lean {shift[JOINTS.index('sternum_flex')]:g} rad with the "
-                             f"earlier tunings is beyond ±{MAX_LEAN:g} rad", field="lean")
+                             f"earlier tunings is beyond ±{limit:g} rad", field="lean")
         components["posture"] = PostureParams(pose.offset, None if not np.any(np.abs(shift)
                                                                              > 1e-12) else shift)
     elif lean or tempo != 1:
