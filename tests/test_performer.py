@@ -581,3 +581,157 @@ def test_a_second_estop_reports_its_own_safe_state_not_a_late_answer_to_the_firs
         release.touch()
         assert performer.estop() == "safe stop 2"
         assert performer.state()["safe_state"] == "safe stop 2"
+
+
+def _restyling_thread() -> bool:
+    """Whether this is a re-styling's own thread (not the planner's, nor the caller's)."""
+    return threading.current_thread().name not in ("performer-plan", "MainThread")
+
+
+def test_restyling_near_the_end_queues_again_the_gesture_committed_behind():
+    """A bow committed behind a wave (in the wave's last moments) is cut out of the plan by a
+    re-styling of the wave: it is queued again and plays, not cancelled."""
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
+        events = performer.subscribe()
+        wave = performer.perform("wave")
+        bow = performer.perform("bow")
+        next_event(events, "started", wave.id)
+        while bow.entry is None:  # a state: committed behind the wave
+            assert not bow.ended
+            time.sleep(0.005)
+        performer.set_mood("sad", restyle="now")
+        assert bow.wait(WAIT) == "done", (bow.state, bow.reason)
+
+
+def test_the_planner_leaves_a_restyling_to_its_thread(tmp_path, monkeypatch):
+    """While a wave's re-styling is held, the planner does not take the wave for the next
+    queued gesture and append its re-styled rest after the wave's end: once done, the arm
+    stays where the wave left it, and nothing plays."""
+    log = tmp_path / "goals.jsonl"
+    with Performer(SimBackend(log=log), idle=False, prepare_ahead=False) as performer:
+        events = performer.subscribe()
+        wave = performer.perform("wave")
+        next_event(events, "started", wave.id)
+        release, held = threading.Event(), threading.Event()
+        styled = performer._styled
+
+        def held_styling(*args):
+            if _restyling_thread():
+                held.set()
+                assert release.wait(WAIT)
+            return styled(*args)
+
+        monkeypatch.setattr(performer, "_styled", held_styling)
+        performer.set_mood("sad", restyle="now")
+        assert held.wait(WAIT)
+        done = next_event(events, "done", wave.id)
+        with performer._lock:
+            after = [s for s in performer._plan if s.performance is wave
+                     and s.start > done["tick"]]
+        assert not after and performer.state()["playing"] is None
+        release.set()
+        while True:  # a state: the plan has run out
+            with performer._lock:
+                if not performer._plan:
+                    break
+            time.sleep(0.01)
+    ticks, q = goals(log)
+    assert np.ptp(q[ticks >= done["tick"]], axis=0).max() == 0.0
+
+
+def test_a_second_restyle_while_the_first_is_planned_takes_the_newest_mood(monkeypatch):
+    """The mood changes again (restyle "now") while the first re-styling is being planned:
+    the wave plays on in the newest mood, and it is playing, not queued, meanwhile."""
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
+        events = performer.subscribe()
+        wave = performer.perform("wave")
+        next_event(events, "started", wave.id)
+        styled_once, release = threading.Event(), threading.Event()
+        styled = performer._styled
+
+        def held_after_styling(*args):
+            result = styled(*args)  # styled in the mood as it was when planning began
+            if _restyling_thread() and not styled_once.is_set():
+                styled_once.set()
+                assert release.wait(WAIT)
+            return result
+
+        monkeypatch.setattr(performer, "_styled", held_after_styling)
+        performer._planning = 1.0  # a splice far enough ahead that the held try is not late
+        performer.set_mood("sad", ramp=0.0, restyle="now")
+        assert styled_once.wait(WAIT)
+        during = performer.state()
+        performer.set_mood("happy", ramp=0.0, restyle="now")
+        release.set()
+        next_event(events, "done", wave.id)
+        assert during["playing"] == wave.id and wave.id not in during["queue"]
+        assert "happy" in wave.emotion, wave.emotion
+
+
+def test_two_estops_at_once_both_get_the_safe_state(monkeypatch):
+    """Two callers e-stop at once (two clients of serve): both are told the safe state, none
+    waits out an answer the other took."""
+    import styler.runtime.performer as performer_module
+
+    for _ in range(3):  # the two may meet in the loop in either order
+        with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
+            go, out = threading.Barrier(2), []
+
+            def stop(performer=performer, go=go, out=out):
+                go.wait()
+                out.append(performer.estop())
+
+            threads = [threading.Thread(target=stop) for _ in range(2)]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join(WAIT + performer_module.ESTOP_WAIT)
+            assert out == ["all servos holding position"] * 2, out
+            assert performer.state()["safe_state"] == "all servos holding position"
+
+
+def test_a_restyle_cancelled_at_once_does_not_cut_in_the_next_queued_gesture():
+    """Re-styled and cancelled before its re-styling thread looked: that thread does not take
+    the next queued bow for its own and cut it in; the wave stops, then the bow plays."""
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
+        events = performer.subscribe()
+        wave = performer.perform("wave")
+        bow = performer.perform("bow", "happy")  # queued, not committed (the wave is long)
+        tries, try_commit = [], performer._try_commit
+
+        def logged(handle, cut_in, lead):
+            tries.append((handle.id, cut_in))
+            return try_commit(handle, cut_in, lead)
+
+        performer._try_commit = logged
+        next_event(events, "started", wave.id)
+        assert bow.entry is None
+        with performer._lock:  # both before the re-styling thread can look
+            performer.set_mood("sad", restyle="now")
+            wave.cancel()
+        while (e := events.get(timeout=WAIT))["event"] not in ("stopped", "started"):
+            pass
+        assert (bow.id, True) not in tries, tries
+        assert e["event"] == "stopped", f"{e['id']} started before the stop ended: {e}"
+        assert bow.wait(WAIT) == "done"
+
+
+def test_a_restyle_spliced_far_ahead_does_not_go_back(monkeypatch):
+    """When planning has been slow, a re-styling splices further ahead than the usual lead:
+    it rejoins the gesture where it will have got to by then, so no stretch of the knock is
+    played twice (each marker passes once, in order)."""
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
+        events = performer.subscribe()
+        knock = performer.perform("knock")
+        next_event(events, "started", knock.id)
+        first = knock.markers[0]["t"]
+        while performer._tick < knock._body_start + round((first - 1.2) * performer.rate):
+            time.sleep(0.001)  # a state: the tick 1.2 s before the first contact
+        performer._planning = 1.5  # recent planning was slow: a lead of about 2 s
+        performer.set_mood("sad", ramp=0.0, restyle="now")
+        passed = []
+        while (e := events.get(timeout=WAIT))["event"] != "done" or e["id"] != knock.id:
+            if e["event"] == "marker" and e["id"] == knock.id:
+                passed.append(e["at"])
+        assert passed == sorted(set(passed)) and len(passed) <= 3
+        assert passed == [m["t"] for m in knock.markers]

@@ -189,8 +189,9 @@ class Performer:
         self._control: Loop | None = None
         self._written = 0  # the plan is in the loop's ring up to this tick
         self._stale = 0  # the ring holds cut goals up to this tick (see `_cut`)
-        self._estopped: queue.SimpleQueue = queue.SimpleQueue()  # (number, safe state)
-        self._estops = 0  # e-stops asked so far: each waits for its own answer
+        self._estops = 0  # e-stops asked so far (each is numbered)
+        self._answered = (0, "")  # the latest e-stop the loop answered, and its safe state
+        self._answer = threading.Condition()
         self._reports: queue.SimpleQueue = queue.SimpleQueue()  # the loop's, as read
         self.health: Feedback | None = None  # the backend's last servo health reading
         self._hold: np.ndarray | None = None  # goal held when the plan runs out
@@ -327,9 +328,9 @@ class Performer:
                 self._performances[handle.id] = handle
                 self._fail(handle, e)
             return handle
-        if not self._accept(handle, prepared):
-            return handle
         with self._lock:
+            if not self._accept(handle, prepared):
+                return handle
             if when == "if_idle" and (self._playing is not None or self._pending):
                 self._refuse(handle, "busy", "something is playing (when=if_idle)")
                 return handle
@@ -398,7 +399,8 @@ class Performer:
                               (old.spec, old.intensity))
             self._emit("mood", None, **self._mood.to_dict())
             playing = self._playing
-            if restyle == "now" and playing is not None and playing.emotion.startswith("mood:"):
+            if restyle == "now" and playing is not None and playing.emotion.startswith("mood:") \
+                    and playing.reason != "restyled":  # one in flight takes the newest mood
                 self._restyle(playing)
         self._wake.set()
         return self._mood
@@ -434,16 +436,12 @@ class Performer:
         return state
 
     def _estop_answer(self, number: int) -> str:
-        """The loop's answer to e-stop `number`: the safe state it left the backend in. An
-        answer to an earlier one (that timed out, or a fault's) is not this one's."""
-        deadline = time.monotonic() + ESTOP_WAIT
-        while (left := deadline - time.monotonic()) > 0:
-            try:
-                answered, state = self._estopped.get(timeout=left)
-            except queue.Empty:
-                break
-            if answered == number:
-                return state
+        """The safe state the loop left the backend in by e-stop `number` or a later one (as
+        safe: e-stops asked at once share the answer); not an earlier one's, which came late,
+        nor a fault's."""
+        with self._answer:
+            if self._answer.wait_for(lambda: self._answered[0] >= number, ESTOP_WAIT):
+                return self._answered[1]
         return "safe state unknown: the control loop did not answer"
 
     def subscribe(self) -> queue.SimpleQueue:
@@ -474,7 +472,7 @@ class Performer:
                 "velocity": [float(v) for v in self._velocity],
                 "mood": self._mood.to_dict(),
                 "playing": self._playing.id if self._playing else None,
-                "queue": [p.id for p in self._pending],
+                "queue": [p.id for p in self._pending if p.reason != "restyled"],
                 "backend": self.backend.name,
                 "running": self._running,
                 "fault": self._fault.message if self._fault else None,
@@ -751,16 +749,21 @@ class Performer:
                     self._torques.pop(next(iter(self._torques)))
         return hit
 
-    def _commit_next(self, cut_in: bool = False) -> None:
-        """Commit the next pending performance: at once (cut-in) or when the plan ends. A plan
-        that missed its splice tick (planning outlasted the lead) or found the plan changed is
-        made again at once, further ahead (by what the missed try took, with the margin),
-        keeping its policy."""
+    def _commit_next(self, cut_in: bool = False, only: Performance | None = None) -> None:
+        """Commit the next pending performance (or `only`, a re-styling): at once (cut-in) or
+        when the plan ends. A plan that missed its splice tick (planning outlasted the lead)
+        or found the plan changed is made again at once, further ahead (by what the missed try
+        took, with the margin), keeping its policy. A re-styling is its own thread's alone."""
         lead = max(self.lead_ticks, math.ceil(PLANNING_MARGIN * self._planning * self.rate))
         while self._running:
             began = time.perf_counter()
             with self._lock:
-                handle = self._pending[0] if self._pending else None
+                if only is not None:
+                    handle = only if only in self._pending else None
+                else:
+                    handle = self._pending[0] if self._pending else None
+                    if handle is not None and handle.reason == "restyled":
+                        return
             if handle is None:
                 return
             try:
@@ -800,23 +803,29 @@ class Performer:
         """One try of `_commit_next` for `handle` (the first pending) splicing `lead` ticks
         ahead; the ticks planning took if it must be tried again, else None."""
         with self._lock:
-            if not self._pending or self._pending[0] is not handle:
+            restyled = handle.reason == "restyled"
+            first = bool(self._pending) and self._pending[0] is handle
+            if handle not in self._pending or not (restyled or first):
                 return
-            planned_at = self._tick
+            planned_at, mood = self._tick, self._mood
             splice = self._tick + lead
             if not cut_in:
                 gesture_end = max((s.end for s in self._plan if s.kind != "idle"),
                                   default=0)
                 splice = max(splice, gesture_end)
+            if restyled and self._rest_too_late(handle, splice):
+                return
+            progress = self._progress_at(handle, splice) if restyled else 0.0
             state = self._splice_state(splice)
             warm = self._heat_at(splice, state[0])
         prepared, mood_name = self._styled(handle, self.now + HORIZON)
-        restyled = handle.reason == "restyled"
         with self._lock:
             if handle not in self._pending:
                 return  # cancelled meanwhile
+            if restyled and self._mood is not mood:  # changed again: styled anew
+                return max(1, self._tick - planned_at)
             if prepared.playable is None and restyled:
-                self._keep_styling(handle, prepared.report)
+                self._keep_styling(handle, _why(prepared.report))
                 return
             if prepared.playable is None:
                 self._pending.remove(handle)
@@ -829,8 +838,7 @@ class Performer:
         skip = 0
         if restyled:  # join the new styling a blend after where it had got
             blend_time = max(blend_time, RESTYLE_BLEND)
-            skip = min(len(body) - 2, round(handle._progress * len(body)
-                                            + blend_time * self.rate))
+            skip = min(len(body) - 2, round(progress * len(body) + blend_time * self.rate))
             body = body[skip:]
         entry, report, why = self._find_entry(state, body, blend_time, warm)
         if (entry is None or not report.feasible) and cut_in and not restyled \
@@ -848,12 +856,14 @@ class Performer:
             if handle not in self._pending:
                 return
             if not report.feasible and restyled:
-                self._keep_styling(handle, report)
+                self._keep_styling(handle, _why(report))
                 return
             if not report.feasible:
                 self._pending.remove(handle)
                 self._refuse(handle, "infeasible", "its entry from the present motion is not "
                              "feasible", report)
+                return
+            if restyled and self._rest_too_late(handle, splice):
                 return
             late = max(1, self._tick - planned_at)
             if splice < self._tick + 1 or np.max(np.abs(self._splice_state(splice) - state)) \
@@ -875,8 +885,14 @@ class Performer:
                     return None
                 return max(1, self._tick - planned_at)  # the loop got to the splice first
             self._pending.remove(handle)
+            # a re-styling cuts out what was committed behind it: queued again, in order
+            again = [o for o in replaced if restyled and not o._stop_on_start]
             for other in replaced:
-                self._end(other, "cancelled", f"cut in by {handle.id}")
+                if other not in again:
+                    self._end(other, "cancelled", f"cut in by {handle.id}")
+            if again:
+                self._pending.extendleft(reversed(again))
+                self._wake.set()
             handle.emotion, handle.duration = played["emotion"], played["duration"]
             handle.markers = [dict(m) for m in played["markers"]]
             if restyled:
@@ -914,22 +930,31 @@ class Performer:
         seg = next((s for s in self._plan if s.performance is handle), None)
         if seg is None:
             return
-        played = (self._tick + self.lead_ticks - handle._body_start) / self.rate
-        done = played / max(handle.duration or 0.0, 1.0 / self.rate)  # share, as played
-        handle._progress = min(max(done, 0.0), 1.0)
-        handle.reason = "restyled"
+        handle.reason = "restyled"  # it plays on meanwhile; pending, for its thread alone
         self._pending.appendleft(handle)
-        self._playing = None
-        threading.Thread(target=self._commit_next, kwargs={"cut_in": True}, daemon=True).start()
+        threading.Thread(target=self._commit_next, kwargs={"cut_in": True, "only": handle},
+                         daemon=True).start()
 
-    def _keep_styling(self, handle: Performance, report: Report) -> None:
-        """A re-styling that cannot be joined feasibly: the gesture goes on as it was styled
+    def _progress_at(self, handle: Performance, splice: int) -> float:
+        """The share of a playing gesture played by tick `splice` (lock held)."""
+        played = (splice - handle._body_start) / self.rate
+        return min(max(played / max(handle.duration or 0.0, 1.0 / self.rate), 0.0), 1.0)
+
+    def _rest_too_late(self, handle: Performance, splice: int) -> bool:
+        """Whether a re-styled rest of `handle` spliced at `splice` would come after the
+        gesture has ended (lock held); then the re-styling is dropped, and it ends as styled."""
+        seg = next((s for s in self._plan if s.performance is handle), None)
+        if seg is not None and splice < seg.end:
+            return False
+        self._keep_styling(handle, "it ends first")
+        return True
+
+    def _keep_styling(self, handle: Performance, why: str) -> None:
+        """A re-styling that cannot be joined (`why`): the gesture goes on as it was styled
         (lock held); a `mood` event says so."""
         self._pending.remove(handle)
         handle.reason = ""
         self._playing = handle
-        v = report.violations[0] if report.violations else None
-        why = f"{v.kind} on {v.joint}" if v else "not feasible"
         self._emit("mood", handle, restyled=False, reason=f"the re-styled rest of {handle.id} "
                    f"could not be joined ({why}); it goes on as it was")
 
@@ -1104,8 +1129,10 @@ class Performer:
             self.health = report[1]
         elif kind == "fault":
             self._on_fault(BackendFault(*report[1:]))
-        elif kind == "estopped":  # (state, the e-stop's number; none for a fault's)
-            self._estopped.put((report[2] if len(report) > 2 else None, report[1]))
+        elif kind == "estopped" and len(report) > 2:  # (state, number); a fault's has none
+            with self._answer:
+                self._answered = max(self._answered, (report[2], report[1]))
+                self._answer.notify_all()
         elif kind == "ended":
             self.stopped.set()
         return last
@@ -1225,3 +1252,9 @@ def markers(motion: Trajectory) -> list[tuple[str, float]]:
 
 
 __all__ = ["FINAL", "Mood", "Performance", "Performer", "Segment", "markers"]
+
+
+def _why(report: Report) -> str:
+    """What made a check fail, in a few words."""
+    v = report.violations[0] if report.violations else None
+    return f"{v.kind} on {v.joint}" if v else "not feasible"
