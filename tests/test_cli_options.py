@@ -385,3 +385,20 @@ def test_every_evaluation_variant_can_be_named(tmp_path, monkeypatch, capsys):
                        capsys)
     assert code == 2 and "unknown variant 'nosuch'" in err and "default, pooled;" in err
     assert chosen == []
+
+
+def test_a_renderer_that_cannot_render_is_refused_before_anything_runs(tmp_path):
+    """GLFW without a display makes an OpenGL context that MuJoCo cannot render in: --record
+    is refused up front, in one line, nothing styled or written."""
+    gesture = write_trajectory(keyed_motion([{}, {"elbow_flex": 0.3}, {}], [0.0, 0.5, 1.0]),
+                               tmp_path / "g.json")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")}
+    env["MUJOCO_GL"] = "glfw"
+    p = subprocess.run([sys.executable, "-m", "styler.cli", "play", "neutral", str(gesture),
+                        "--sim", "--record", str(tmp_path / "out.gif")], capture_output=True,
+                       text=True, env=env, timeout=120)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr == ("styler: error: MUJOCO_GL=glfw: its OpenGL context cannot render (no "
+                        "display?); use MUJOCO_GL=egl\n")
+    assert p.stdout == "" and not (tmp_path / "out.gif").exists()

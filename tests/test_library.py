@@ -157,3 +157,28 @@ def test_only_intensity_1_counts_and_only_a_slow_down_of_at_most_1_5x():
     assert not feasibility.acceptable(at(1.0, "fixed", 1.0, after=0.9))  # a lower intensity
     assert not feasibility.acceptable(at(1.0, "no"))
     assert feasibility.acceptable(at(1.5, "no")) and feasibility.acceptable(at(0.5, "no"))
+
+
+def test_a_matrix_interrupted_kills_its_workers_at_once(tmp_path, monkeypatch):
+    """Ctrl-C (here: the progress callback's KeyboardInterrupt at the first cell) ends the
+    matrix without computing the cells still to come: the workers are killed, not waited on."""
+    import multiprocessing
+    import time
+
+    log = tmp_path / "cells"
+
+    def slow_cell(gesture, emotion, intensity, library):  # in the workers (forked)
+        with log.open("a") as f:
+            f.write(f"{gesture} {emotion} {intensity}\n")
+        time.sleep(0.05)
+        return feasibility.Cell(gesture, emotion, intensity, "ok")
+
+    def interrupt(done, total):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(feasibility, "cell", slow_cell)
+    with pytest.raises(KeyboardInterrupt):
+        feasibility.matrix(progress=interrupt)
+    assert multiprocessing.active_children() == []
+    started = len(log.read_text().splitlines())
+    assert started < 20  # of 360: a few per worker, not the rest of the matrix

@@ -735,3 +735,19 @@ def test_a_restyle_spliced_far_ahead_does_not_go_back(monkeypatch):
                 passed.append(e["at"])
         assert passed == sorted(set(passed)) and len(passed) <= 3
         assert passed == [m["t"] for m in knock.markers]
+
+
+def test_a_cut_in_on_its_way_in_waits_in_the_queue_and_makes_if_idle_busy(quiet):
+    """Between a cut-in's commit and its start the arm moves for it: the state lists it as
+    waiting, and an if_idle request is refused as busy (nothing is idle)."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave")
+    next_event(events, "started", wave.id)
+    with quiet._lock:  # the cut-in cannot start while we look
+        point = quiet.perform("point", when="now")
+        assert point.entry is not None and point.state == "queued"  # committed, not begun
+        state = quiet.state()
+        bow = quiet.perform("bow", when="if_idle")
+    assert state["queue"] == [point.id] and wave.state == "cancelled"
+    assert bow.state == "refused" and bow.refusal == "busy"
+    assert point.wait(WAIT) == "done"

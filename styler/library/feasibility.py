@@ -7,8 +7,8 @@ committed matrix, written by `styler matrix -o docs/library.md`.
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 
 from styler.library.catalog import Library
@@ -57,8 +57,8 @@ def cell(gesture: str, emotion: str, intensity: float, library: Library | None =
     return Cell(gesture, emotion, intensity, "fixed", r.slowdown, r.intensity, r.reason)
 
 
-def _cell(args: tuple[str, str, float, Library]) -> Cell:
-    return cell(*args)
+def _cell(job: tuple[int, tuple[str, str, float, Library]]) -> tuple[int, Cell]:
+    return job[0], cell(*job[1])
 
 
 def matrix(library: Library | None = None, intensities: Sequence[float] = INTENSITIES, *,
@@ -70,10 +70,11 @@ def matrix(library: Library | None = None, intensities: Sequence[float] = INTENS
     jobs = [(g, e, i, library) for g in library.gesture_names()
             for e in library.emotion_names()[1:] for i in intensities]
     cells: list[Cell | None] = [None] * len(jobs)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(_cell, job): k for k, job in enumerate(jobs)}
-        for done, future in enumerate(as_completed(futures), 1):
-            cells[futures[future]] = future.result()
+    # a multiprocessing pool, not concurrent.futures: left by an exception (Ctrl-C) it kills
+    # its workers at once rather than waiting for every cell still to come
+    with multiprocessing.get_context("fork").Pool(workers) as pool:
+        for done, (k, found) in enumerate(pool.imap_unordered(_cell, enumerate(jobs)), 1):
+            cells[k] = found
             if progress:
                 progress(done, len(jobs))
     return cells  # type: ignore[return-value]  # every slot is filled

@@ -331,7 +331,7 @@ class Performer:
         with self._lock:
             if not self._accept(handle, prepared):
                 return handle
-            if when == "if_idle" and (self._playing is not None or self._pending):
+            if when == "if_idle" and (self._playing is not None or self._waiting()):
                 self._refuse(handle, "busy", "something is playing (when=if_idle)")
                 return handle
             self._performances[handle.id] = handle
@@ -472,7 +472,7 @@ class Performer:
                 "velocity": [float(v) for v in self._velocity],
                 "mood": self._mood.to_dict(),
                 "playing": self._playing.id if self._playing else None,
-                "queue": [p.id for p in self._pending if p.reason != "restyled"],
+                "queue": [p.id for p in self._waiting()],
                 "backend": self.backend.name,
                 "running": self._running,
                 "fault": self._fault.message if self._fault else None,
@@ -482,6 +482,14 @@ class Performer:
                 "outrun": self.outrun,
                 "t": self.now,
             }
+
+    def _waiting(self) -> list[Performance]:
+        """What waits to play, in order (lock held): committed to the plan but not started
+        (a cut-in on its way in), then queued; a gesture being re-styled plays."""
+        committed = [s.performance for s in self._plan if s.performance is not None
+                     and s.performance.state == "queued" and s.performance is not self._playing]
+        return [*dict.fromkeys(committed), *(p for p in self._pending
+                                             if p.reason != "restyled" and p not in committed)]
 
     def _ended_state(self) -> dict[str, Any]:
         """What ended the performer ("stopped_by": "estop", "fault" or None), the state it left

@@ -164,8 +164,24 @@ def check_output(path: str | Path, fps: float = 30.0) -> None:
 
 def check_backend() -> None:
     """Raise InputError saying what to install or set when offscreen rendering cannot start
-    (MUJOCO_GL's OpenGL backend, or EGL when headless)."""
-    _gl_context(16, 16).free()
+    (MUJOCO_GL's OpenGL backend, or EGL when headless): a context is made, and MuJoCo's
+    renderer started in it (GLFW without a display makes a context that cannot render)."""
+    gl = _gl_context(16, 16)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # GLFW's, of a missing display: said below
+            gl.make_current()
+            mujoco.MjrContext(mujoco.MjModel.from_xml_string("<mujoco/>"),
+                              mujoco.mjtFontScale.mjFONTSCALE_100.value).free()
+    except mujoco.FatalError:
+        chosen = os.environ.get("MUJOCO_GL", "").strip()
+        raise InputError("its OpenGL context cannot render (no display?); use MUJOCO_GL=egl",
+                         source=f"MUJOCO_GL={chosen}" if chosen
+                         else "rendering (MUJOCO_GL unset)") from None
+    finally:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            gl.free()
 
 
 def view(
@@ -448,7 +464,9 @@ def _gl_context(width: int, height: int) -> Any:
             from mujoco.osmesa import GLContext
         else:
             GLContext = mujoco.GLContext
-        return GLContext(width, height)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # GLFW's of a missing display: check_backend's
+            return GLContext(width, height)
     except Exception as exc:  # leaving this block frees the half-made context, hook in place
         problem = _backend_problem(backend, exc)
     finally:
