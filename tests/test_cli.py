@@ -1,5 +1,6 @@
 """The command line: end to end on files, and one clear line (exit 2) for every bad input."""
 
+import argparse
 import json
 import subprocess
 import sys
@@ -115,11 +116,16 @@ def test_console_script_exit_status_and_no_traceback(takes):
 
 
 def test_every_command_has_help_with_an_example(capsys):
-    for command in ("learn", "apply", "import-bvh", "plot", "list", "check", "play"):
+    from styler.cli.main import build_parser
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert "fake-bus" in commands.choices and "servos" in commands.choices
+    for command in [*commands.choices, "servos scan"]:
         with pytest.raises(SystemExit) as e:
-            main([command, "--help"])
+            main([*command.split(), "--help"])
         assert e.value.code == 0
-        assert "example: styler" in capsys.readouterr().out
+        assert "example: styler" in capsys.readouterr().out, command
 
 
 def test_version(capsys):

@@ -80,7 +80,8 @@ def test_a_client_at_another_baud_gets_no_reply_as_from_real_servos(fake, capsys
     bus_process = fake("--ids", "1-3")  # at 1 Mbps
     assert cli.main(["servos", "scan", "--port", bus_process.path, "--baud", "57600", "--ids",
                      "1-3"]) == 1
-    assert "no servo answered" in capsys.readouterr().out
+    out = capsys.readouterr().out  # not the baud just tried again: the configuration's
+    assert "no servo answered" in out and "try the configuration's --baud 1000000" in out
     assert scan(bus_process.path, 57600) == []  # the broadcast ping neither
     assert scan(bus_process.path, 1_000_000, ids=[1, 2, 3]) == [expected_entry(i)
                                                                  for i in (1, 2, 3)]

@@ -182,3 +182,18 @@ def test_a_matrix_interrupted_kills_its_workers_at_once(tmp_path, monkeypatch):
     assert multiprocessing.active_children() == []
     started = len(log.read_text().splitlines())
     assert started < 20  # of 360: a few per worker, not the rest of the matrix
+
+
+def test_only_regular_files_are_read_as_gestures_or_emotions(tmp_path):
+    """A device or a FIFO given as a file (e.g. over the HTTP API) is refused at once: a FIFO
+    would block the reader, /dev/zero would never end."""
+    import os
+
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    library = Library()
+    for path in (os.devnull, str(fifo)):
+        with pytest.raises(InputError, match="not a regular file"):
+            library.gesture(path)
+    with pytest.raises(InputError, match="not a regular file"):
+        library.emotion(os.devnull)

@@ -178,7 +178,11 @@ class Server:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="styler fake-bus", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="styler fake-bus",
+                     description="the emulated servos behind a pseudo-terminal, until "
+                     "SIGINT/SIGTERM; the first line printed is the port to use",
+                     epilog="example: styler fake-bus --fault overload=6@2.0  "
+                     "(then: styler play angry knock --hw --port <the printed path>)")
     parser.add_argument("--ids", default=None,
                         help="servo IDs on the bus, e.g. 1-9 or 1,3,5 (default: the config's)")
     parser.add_argument("--baud", type=int, default=None,

@@ -165,6 +165,10 @@ def run_play(prepared: Prepared, *, port: str | None, baud: int | None = None, r
     return result.exit_status
 
 
+FACTORY_BAUD = 57600
+"""bit/s of a new X-series servo."""
+
+
 def run_scan(port: str, baud: int | None = None, config: str | None = None,
              ids: str | None = None, out: TextIO | None = None) -> int:
     """List the servos answering on a port (against the configuration); 1 if none answered."""
@@ -178,5 +182,8 @@ def run_scan(port: str, baud: int | None = None, config: str | None = None,
     print(f"{port} at {baud} bps:", file=out)
     print(format_scan(entries, arm, wanted), file=out)
     if not entries:
-        print("(new X-series servos ship at 57600 bps and ID 1: try --baud 57600)", file=out)
+        hint = (f"try --baud {FACTORY_BAUD}" if baud != FACTORY_BAUD else
+                f"try the configuration's --baud {arm.bus.baud}" if arm.bus.baud != baud else
+                "check power, wiring and the port")
+        print(f"(new X-series servos ship at {FACTORY_BAUD} bps and ID 1: {hint})", file=out)
     return 0 if entries else 1

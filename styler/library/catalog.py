@@ -113,6 +113,8 @@ class Library:
             path = Path(name)
             if not path.exists():
                 raise InputError("file not found", source=name)
+            if not path.is_file():  # a FIFO would block the reader, /dev/zero never end
+                raise InputError("not a regular file", source=name)
             return path
         for d in dirs:
             for s in suffixes:
