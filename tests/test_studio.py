@@ -365,3 +365,14 @@ def screenshot(path: str) -> None:
 
 if __name__ == "__main__":
     screenshot(sys.argv[1] if len(sys.argv) > 1 else "docs/studio.png")
+
+
+def test_an_unknown_gesture_in_the_url_is_named_not_replaced_silently(server, page):
+    page.goto(server.url + "/?gesture=nope&emotion=angry&intensity=1")
+    message = get(server.url + "/check?gesture=nope&emotion=angry&intensity=1")
+    assert message[0] == 400
+    expect(page.get_by_test_id("gesture-error")).to_have_text(message[1]["error"])
+    expect(page.get_by_test_id("gesture")).to_have_attribute("aria-invalid", "true")
+    page.get_by_test_id("gesture").select_option("knock")  # a valid choice clears it
+    expect(page.get_by_test_id("verdict")).to_contain_text("angry knock at intensity 1")
+    expect(page.get_by_test_id("gesture-error")).to_have_text("")

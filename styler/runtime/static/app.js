@@ -74,10 +74,13 @@ function showError(doc, fallback) {
   if (control) control.setAttribute("aria-invalid", "true");
 }
 
+let unknownGesture = null; // a gesture the address named that the library does not have
+
 function fromUrl() {
   const params = new URLSearchParams(location.search);
   const g = params.get("gesture");
   if (g && library.gestures[g] !== undefined) $("gesture").value = g;
+  else if (g) unknownGesture = g;
   const e = params.get("emotion");
   if (e && library.emotions[e] !== undefined) {
     $("emotion").value = e;
@@ -118,6 +121,18 @@ async function refresh() {
   verdict.setAttribute("aria-busy", "true");
   verdict.className = "pending";
   verdict.textContent = "checking…";
+  if (unknownGesture !== null) { // said as the server says it, then the page goes on
+    const asked = await api("GET", `/check?${query({ ...c, gesture: unknownGesture })}`);
+    unknownGesture = null;
+    if (!asked.ok) {
+      clearTimeout(changeTimer);
+      verdict.className = "invalid";
+      verdict.setAttribute("aria-busy", "false");
+      verdict.textContent = "no verdict: fix the choice (see the message next to it)";
+      showError(asked.doc, "gesture");
+      return;
+    }
+  }
   const { ok, doc } = await api("GET", `/check?${query(c)}`);
   if (seq !== checkSeq) return; // a newer choice is on its way
   verdict.setAttribute("aria-busy", "false");
