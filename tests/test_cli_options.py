@@ -402,3 +402,18 @@ def test_a_renderer_that_cannot_render_is_refused_before_anything_runs(tmp_path)
     assert p.stderr == ("styler: error: MUJOCO_GL=glfw: its OpenGL context cannot render (no "
                         "display?); use MUJOCO_GL=egl\n")
     assert p.stdout == "" and not (tmp_path / "out.gif").exists()
+
+
+def test_boundary_times_must_increase_as_in_a_gesture_file(tmp_path, capsys):
+    """--boundaries (and learn's per-take ones) are refused out of order, repeated or not
+    finite, as a gesture file's are, not silently sorted."""
+    for bad, problem in (("2,1", "increase: 1 s after 2 s"), ("1,1", "increase: 1 s after 1 s"),
+                         ("1,nan", "finite")):
+        code, out, err = run_cli(["apply", "angry", "knock", "-o", tmp_path / "o.csv",
+                                  "--boundaries", bad], capsys)
+        assert code == 2 and out == "" and err.count("\n") == 1, err
+        assert "--boundaries" in err and problem in err, err
+    assert list(tmp_path.iterdir()) == []
+    code, _, err = run_cli(["apply", "angry", "knock", "-o", tmp_path / "o.csv",
+                            "--boundaries", "1,2"], capsys)
+    assert code == 0, err

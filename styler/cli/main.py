@@ -7,6 +7,7 @@ unless --debug), 130 after Ctrl-C.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import os
@@ -50,6 +51,17 @@ def _floats(text: str) -> tuple[float, ...]:
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"expected numbers separated by commas: {text!r}") from None
+
+
+def _times(text: str) -> tuple[float, ...]:
+    """Boundary times: numbers, increasing (as a gesture file's boundaries must)."""
+    times = _floats(text)
+    if not all(map(math.isfinite, times)):
+        raise argparse.ArgumentTypeError(f"times must be finite: {text!r}")
+    for a, b in itertools.pairwise(times):
+        if b <= a:
+            raise argparse.ArgumentTypeError(f"times must increase: {b:g} s after {a:g} s")
+    return times
 
 
 def _sides(text: str) -> tuple[str, ...]:
@@ -601,7 +613,7 @@ def _add_style_args(p: argparse.ArgumentParser) -> None:
                    help="comma-separated parts to apply: speed,amplitude (default both)")
     p.add_argument("--speed-mode", choices=("ratio", "replace"), default="ratio",
                    help="substitute the frame distribution by ratio (default) or replace it")
-    p.add_argument("--boundaries", type=_floats, default=None,
+    p.add_argument("--boundaries", type=_times, default=None,
                    help="basic-period boundary times of the gesture, seconds: 0.8,1.6")
     _add_method_args(p)
 
@@ -652,9 +664,9 @@ def build_parser() -> argparse.ArgumentParser:
                    default="both", help="how the tempo ratio is read: both (default: whole take "
                    "and mean period), or stroke (time per DTW-matched stroke, free of "
                    "repetitions), take, periods, matched")
-    p.add_argument("--boundaries-neutral", type=_floats, default=None,
+    p.add_argument("--boundaries-neutral", type=_times, default=None,
                    help="basic-period boundaries of the neutral take, seconds")
-    p.add_argument("--boundaries-emotional", type=_floats, default=None,
+    p.add_argument("--boundaries-emotional", type=_times, default=None,
                    help="basic-period boundaries of the emotional take, seconds")
 
     p = command("tune", "adjust a learned emotion by hand (recorded in its provenance)",
