@@ -72,3 +72,12 @@ def test_the_shipped_default_is_a_candidate():
              if tuple(c.style["components"]) == DEFAULT_COMPONENTS
              and c.settings == DEFAULT_SETTINGS and not any(c.shrinkage.prior.values())]
     assert names == [evaluate.DEFAULT_CANDIDATE]
+
+
+def test_no_takes_give_no_case_and_no_warning(tmp_path):
+    """An empty folder: no case, and no numpy warning from a mean over nothing."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert evaluate.run(tmp_path, variants=evaluate.VARIANTS) == []

@@ -179,7 +179,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
     n_pairs = len(files) // 2
     sides = args.side if len(args.side) > 1 else args.side * n_pairs
     if len(sides) != n_pairs:
-        raise InputError(f"--side names {len(sides)} arms for {n_pairs} pairs", field="--side")
+        raise InputError(f"names {len(sides)} arms for {n_pairs} "
+                         f"pair{'s' if n_pairs != 1 else ''}", field="--side")
     if n_pairs > 1 and (args.boundaries_neutral is not None
                         or args.boundaries_emotional is not None):
         raise InputError("--boundaries-neutral/--boundaries-emotional need a single pair",

@@ -377,6 +377,8 @@ def run(
     """All leave-one-content-out cases for the emotions present in at least two contents, for
     each variant (default: only "default", styler's default method)."""
     ex = experiment or Experiment(data, arm)
+    if not ex.contents:  # no pair of takes: no case (and no selection over none)
+        return []
     variants = variants if variants is not None else {"default": VARIANTS["default"]}
     settings = (learn_kwargs or {}).get("settings", DEFAULT_SETTINGS)
     cases = []
