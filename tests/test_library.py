@@ -197,3 +197,20 @@ def test_only_regular_files_are_read_as_gestures_or_emotions(tmp_path):
             library.gesture(path)
     with pytest.raises(InputError, match="not a regular file"):
         library.emotion(os.devnull)
+
+
+def test_a_names_only_library_reads_no_file(tmp_path):
+    """What `styler serve` uses beyond this machine: names are found, file paths refused
+    before anything is opened (a parse error would quote the file), in a blend too."""
+    secret = tmp_path / "s.csv"
+    secret.write_text("time,secret\n0,hunter2\n")
+    library = Library(files=False)
+    assert library.gesture("knock").duration > 0 and library.emotion("angry") is not None
+    for call in (lambda: library.gesture(str(secret)),
+                 lambda: library.blend(f"angry@0.5+{tmp_path / 'x.json'}@0.5")):
+        with pytest.raises(InputError) as e:
+            call()
+        assert "file path is not taken" in e.value.message and "hunter2" not in e.value.message
+        assert "knock" in e.value.message or "angry" in e.value.message  # the names to use
+    with pytest.raises(InputError, match="hunter2"):  # what a path would have told
+        Library().gesture(str(secret))

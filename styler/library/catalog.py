@@ -56,11 +56,14 @@ def _load_emotion_file(path: str, mtime: float) -> Transform:
 
 @dataclass(frozen=True)
 class Library:
-    """Where gestures and emotions are found: user folders first, then the built-in ones."""
+    """Where gestures and emotions are found: user folders first, then the built-in ones;
+    with `files` False, names only (no file paths: `styler serve` reached over a network
+    must not read the host's files, whose parse errors would quote them)."""
 
     gesture_dirs: tuple[Path, ...] = field(default_factory=tuple)
     emotion_dirs: tuple[Path, ...] = field(default_factory=tuple)
     builtin: bool = True
+    files: bool = True
 
     def _dirs(self, user: Sequence[Path], builtin: Path) -> list[Path]:
         return [Path(d) for d in user] + ([builtin] if self.builtin else [])
@@ -109,6 +112,9 @@ class Library:
                        **options)
 
     def _find(self, name, dirs, suffixes, kind, names) -> Path:
+        if _is_path(name) and not self.files:
+            raise InputError(f"a file path is not taken here, only a {kind} name: "
+                             f"{', '.join(names()) or 'none'}", field=kind)
         if _is_path(name):
             path = Path(name)
             if not path.exists():

@@ -42,6 +42,7 @@ from starlette.exceptions import HTTPException
 from starlette.websockets import WebSocketDisconnect
 
 from styler.errors import InputError
+from styler.library import Library
 from styler.runtime.performance import WHEN, Performance
 from styler.runtime.performer import Performer
 
@@ -418,7 +419,10 @@ def run(*, sim: bool, port: str | None = None, config: str | None = None,
     try:
         backend = SimBackend(log=log) if sim else HwBackend(port, config=config, baud=baud,
                                                             log=log)
-        performer = Performer(backend, rate=rate, idle=idle, prepare_ahead=prepare_ahead)
+        # beyond this machine, names only: a client must not make it read the host's files
+        library = Library(files=is_loopback(sock.getsockname()[0]))
+        performer = Performer(backend, rate=rate, idle=idle, prepare_ahead=prepare_ahead,
+                              library=library)
         return serve(performer, sock=sock, out=out, err=err)
     except BusError as e:
         print(f"styler serve: bus: {e.message}", file=err or sys.stderr)
