@@ -101,8 +101,9 @@ def bad_options(tmp: Path, port: str):
         (["matrix", "-o", tmp / "no" / "library.md"], "-o", "does not exist"),
         (["matrix", "--workers", "0"], "--workers", "at least 1"),
         (["evaluate", "--data", tmp, "-o", tmp / "validation.png"], "-o", ".md"),
-        (["build-emotions", "--data", tmp / "none"], "--data", "not a folder"),
-        (["build-emotions", "--data", tmp, "-o", tmp / "none"], "-o", "not a folder"),
+        (["build-emotions", "--data", tmp / "none"], "--data", "does not exist"),
+        (["build-emotions", "--data", tmp, "-o", tmp / "none"], "-o", "does not exist"),
+        (["matrix", "-o", tmp], "-o", "is a folder, not a file"),
     ]
 
 

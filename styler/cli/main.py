@@ -127,6 +127,8 @@ def _output(path: str | None, option: str = "-o", suffixes: Sequence[str] = ()) 
     if path is None:
         return
     p = Path(path)
+    if p.is_dir():
+        raise InputError("is a folder, not a file", source=option, field=str(path))
     if suffixes and p.suffix.lower() not in suffixes:
         raise InputError(f"cannot write {p.suffix or 'a file without an extension'}; use "
                          f"{' or '.join(suffixes)}", source=option, field=str(path))
@@ -141,6 +143,8 @@ def _positive(value: float | None, option: str, unit: str) -> None:
 
 
 def _folder(path: str, option: str) -> Path:
+    if not Path(path).exists():
+        raise InputError("does not exist", source=option, field=path)
     if not Path(path).is_dir():
         raise InputError("not a folder", source=option, field=path)
     return Path(path)
