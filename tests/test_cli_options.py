@@ -322,15 +322,21 @@ def test_a_missing_render_library_is_one_line_saying_what_to_install(monkeypatch
     assert "libegl1" in render._backend_problem("egl", NullFunctionError("..."))
 
 
-@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa is installed")
-def test_readme_osmesa_hint_without_osmesa_says_what_to_install(tmp_path):
+def record_with(backend: str, tmp_path: Path) -> subprocess.CompletedProcess:
+    """`styler play --sim --record` of a small gesture with MUJOCO_GL=`backend`, no display."""
     gesture = write_trajectory(keyed_motion([{}, {"elbow_flex": 0.3}, {}], [0.0, 0.5, 1.0]),
                                tmp_path / "g.json")
-    env = {k: v for k, v in os.environ.items() if k != "PYOPENGL_PLATFORM"}
-    env["MUJOCO_GL"] = "osmesa"
-    p = subprocess.run([sys.executable, "-m", "styler.cli", "play", "neutral", str(gesture),
-                        "--sim", "--record", str(tmp_path / "out.gif")], capture_output=True,
-                       text=True, env=env, timeout=120)
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")}
+    env["MUJOCO_GL"] = backend
+    return subprocess.run([sys.executable, "-m", "styler.cli", "play", "neutral", str(gesture),
+                           "--sim", "--record", str(tmp_path / "out.gif")],
+                          capture_output=True, text=True, env=env, timeout=120)
+
+
+@pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa is installed")
+def test_readme_osmesa_hint_without_osmesa_says_what_to_install(tmp_path):
+    p = record_with("osmesa", tmp_path)
     assert p.returncode == 2, p.stdout + p.stderr
     assert p.stderr == ("styler: error: MUJOCO_GL=osmesa: OSMesa is not installed: apt-get "
                         "install libosmesa6 (Debian/Ubuntu), or use MUJOCO_GL=egl\n")
@@ -391,14 +397,7 @@ def test_every_evaluation_variant_can_be_named(tmp_path, monkeypatch, capsys):
 def test_a_renderer_that_cannot_render_is_refused_before_anything_runs(tmp_path):
     """GLFW without a display makes an OpenGL context that MuJoCo cannot render in: --record
     is refused up front, in one line, nothing styled or written."""
-    gesture = write_trajectory(keyed_motion([{}, {"elbow_flex": 0.3}, {}], [0.0, 0.5, 1.0]),
-                               tmp_path / "g.json")
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")}
-    env["MUJOCO_GL"] = "glfw"
-    p = subprocess.run([sys.executable, "-m", "styler.cli", "play", "neutral", str(gesture),
-                        "--sim", "--record", str(tmp_path / "out.gif")], capture_output=True,
-                       text=True, env=env, timeout=120)
+    p = record_with("glfw", tmp_path)
     assert p.returncode == 2, p.stdout + p.stderr
     assert p.stderr == ("styler: error: MUJOCO_GL=glfw: its OpenGL context cannot render (no "
                         "display?); use MUJOCO_GL=egl\n")

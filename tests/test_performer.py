@@ -208,16 +208,22 @@ def test_a_committed_gesture_cancelled_too_late_to_drop_stops_as_it_starts(quiet
     assert within_speed(quiet)
 
 
-def test_cancelling_the_playing_gesture_lets_the_one_committed_behind_it_play(quiet):
-    """The bow committed behind a playing wave is not lost when the wave is cancelled (the
-    stop cuts it from the plan): it is queued again and plays."""
-    events = quiet.subscribe()
-    wave = quiet.perform("wave")
-    bow = quiet.perform("bow")
+def wave_with_a_bow_behind(performer):
+    """A playing wave and a bow committed to the plan behind it: (events, wave, bow)."""
+    events = performer.subscribe()
+    wave = performer.perform("wave")
+    bow = performer.perform("bow")
     next_event(events, "started", wave.id)
     while bow.entry is None:  # a state: committed behind the wave
         assert not bow.ended
         time.sleep(0.005)
+    return events, wave, bow
+
+
+def test_cancelling_the_playing_gesture_lets_the_one_committed_behind_it_play(quiet):
+    """The bow committed behind a playing wave is not lost when the wave is cancelled (the
+    stop cuts it from the plan): it is queued again and plays."""
+    _, wave, bow = wave_with_a_bow_behind(quiet)
     wave.cancel()
     assert wave.wait(WAIT) == "cancelled"
     assert bow.wait(WAIT) == "done"
@@ -238,6 +244,30 @@ def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):
     assert within_speed(performer)
 
 
+def _restyling_thread() -> bool:
+    """Whether this is a re-styling's own thread (not the planner's, nor the caller's)."""
+    return threading.current_thread().name not in ("performer-plan", "MainThread")
+
+
+def hold_restyling(performer, monkeypatch, after: bool = False
+                   ) -> tuple[threading.Event, threading.Event]:
+    """Hold a re-styling's styling (before it styles; `after`: once, after its first) until
+    `release` is set; `held` says it is holding. Returns (held, release)."""
+    held, release = threading.Event(), threading.Event()
+    styled = performer._styled
+
+    def holding(*args):
+        if not _restyling_thread() or (after and held.is_set()):
+            return styled(*args)
+        result = styled(*args) if after else None
+        held.set()
+        assert release.wait(WAIT)
+        return result if after else styled(*args)
+
+    monkeypatch.setattr(performer, "_styled", holding)
+    return held, release
+
+
 def test_a_gesture_that_ends_while_its_restyling_is_planned_is_not_played_again(performer,
                                                                               monkeypatch):
     """Re-styled "now" near its end, a wave can end done before its re-styled rest is ready:
@@ -246,13 +276,7 @@ def test_a_gesture_that_ends_while_its_restyling_is_planned_is_not_played_again(
     events = performer.subscribe()
     wave = performer.perform("wave")  # mood-styled: neutral now
     next_event(events, "started", wave.id)
-    styling, release, tried = threading.Event(), threading.Event(), threading.Event()
-    styled, try_commit = performer._styled, performer._try_commit
-
-    def held_styling(*args):
-        styling.set()
-        assert release.wait(WAIT)
-        return styled(*args)
+    tried, try_commit = threading.Event(), performer._try_commit
 
     def one_try(*args):
         try:
@@ -260,7 +284,7 @@ def test_a_gesture_that_ends_while_its_restyling_is_planned_is_not_played_again(
         finally:
             tried.set()
 
-    monkeypatch.setattr(performer, "_styled", held_styling)
+    styling, release = hold_restyling(performer, monkeypatch)
     monkeypatch.setattr(performer, "_try_commit", one_try)
     performer.set_mood("sad", restyle="now")
     assert styling.wait(WAIT)
@@ -271,37 +295,37 @@ def test_a_gesture_that_ends_while_its_restyling_is_planned_is_not_played_again(
         assert not any(s.performance is wave for s in performer._plan)
         assert wave not in performer._pending
     assert performer.state()["playing"] is None
-    monkeypatch.setattr(performer, "_styled", styled)
     assert performer.perform("knock", when="if_idle").wait(WAIT) == "done"
 
 
-def test_cancelling_a_gesture_while_its_restyling_is_planned_stops_it(tmp_path, monkeypatch):
-    """A wave cancelled while its re-styled rest is being planned stops smoothly, as a playing
-    gesture does: its motion does not go on, nor the re-styled rest come in, after the stop."""
+@pytest.fixture
+def restyling(tmp_path, monkeypatch):
+    """A playing wave whose re-styling (sad, "now") is held; no idle motion, goals logged:
+    (performer, events, wave, release, log)."""
     log = tmp_path / "goals.jsonl"
     with Performer(SimBackend(log=log), idle=False, prepare_ahead=False) as performer:
         events = performer.subscribe()
         wave = performer.perform("wave")
         next_event(events, "started", wave.id)
-        styling, release = threading.Event(), threading.Event()
-        styled = performer._styled
-
-        def held_styling(*args):
-            styling.set()
-            assert release.wait(WAIT)
-            return styled(*args)
-
-        monkeypatch.setattr(performer, "_styled", held_styling)
+        held, release = hold_restyling(performer, monkeypatch)
         performer.set_mood("sad", restyle="now")
-        assert styling.wait(WAIT)
-        wave.cancel()
-        stopped = next_event(events, "stopped")
+        assert held.wait(WAIT)
+        yield performer, events, wave, release, log
         release.set()
-        assert wave.state == "cancelled" and wave.reason == "cancelled by the caller"
-        monkeypatch.setattr(performer, "_styled", styled)
-        bow = performer.perform("bow")  # the performer plays on
-        bow_started = next_event(events, "started", bow.id)
-        assert bow.wait(WAIT) == "done"
+
+
+def test_cancelling_a_gesture_while_its_restyling_is_planned_stops_it(restyling):
+    """A wave cancelled while its re-styled rest is being planned stops smoothly, as a playing
+    gesture does: its motion does not go on, nor the re-styled rest come in, after the stop."""
+    performer, events, wave, release, log = restyling
+    wave.cancel()
+    stopped = next_event(events, "stopped")
+    release.set()
+    assert wave.state == "cancelled" and wave.reason == "cancelled by the caller"
+    bow = performer.perform("bow")  # the performer plays on
+    bow_started = next_event(events, "started", bow.id)
+    assert bow.wait(WAIT) == "done"
+    performer.close()  # the goal log complete
     ticks, q = goals(log)
     held = q[(ticks >= stopped["tick"]) & (ticks < bow_started["tick"])]
     assert len(held) and np.ptp(held, axis=0).max() == 0.0
@@ -583,58 +607,30 @@ def test_a_second_estop_reports_its_own_safe_state_not_a_late_answer_to_the_firs
         assert performer.state()["safe_state"] == "safe stop 2"
 
 
-def _restyling_thread() -> bool:
-    """Whether this is a re-styling's own thread (not the planner's, nor the caller's)."""
-    return threading.current_thread().name not in ("performer-plan", "MainThread")
-
-
-def test_restyling_near_the_end_queues_again_the_gesture_committed_behind():
+def test_restyling_near_the_end_queues_again_the_gesture_committed_behind(quiet):
     """A bow committed behind a wave (in the wave's last moments) is cut out of the plan by a
     re-styling of the wave: it is queued again and plays, not cancelled."""
-    with Performer(SimBackend(), idle=False, prepare_ahead=False) as performer:
-        events = performer.subscribe()
-        wave = performer.perform("wave")
-        bow = performer.perform("bow")
-        next_event(events, "started", wave.id)
-        while bow.entry is None:  # a state: committed behind the wave
-            assert not bow.ended
-            time.sleep(0.005)
-        performer.set_mood("sad", restyle="now")
-        assert bow.wait(WAIT) == "done", (bow.state, bow.reason)
+    _, _, bow = wave_with_a_bow_behind(quiet)
+    quiet.set_mood("sad", restyle="now")
+    assert bow.wait(WAIT) == "done", (bow.state, bow.reason)
 
 
-def test_the_planner_leaves_a_restyling_to_its_thread(tmp_path, monkeypatch):
+def test_the_planner_leaves_a_restyling_to_its_thread(restyling):
     """While a wave's re-styling is held, the planner does not take the wave for the next
     queued gesture and append its re-styled rest after the wave's end: once done, the arm
     stays where the wave left it, and nothing plays."""
-    log = tmp_path / "goals.jsonl"
-    with Performer(SimBackend(log=log), idle=False, prepare_ahead=False) as performer:
-        events = performer.subscribe()
-        wave = performer.perform("wave")
-        next_event(events, "started", wave.id)
-        release, held = threading.Event(), threading.Event()
-        styled = performer._styled
-
-        def held_styling(*args):
-            if _restyling_thread():
-                held.set()
-                assert release.wait(WAIT)
-            return styled(*args)
-
-        monkeypatch.setattr(performer, "_styled", held_styling)
-        performer.set_mood("sad", restyle="now")
-        assert held.wait(WAIT)
-        done = next_event(events, "done", wave.id)
+    performer, events, wave, release, log = restyling
+    done = next_event(events, "done", wave.id)
+    with performer._lock:
+        after = [s for s in performer._plan if s.performance is wave and s.start > done["tick"]]
+    assert not after and performer.state()["playing"] is None
+    release.set()
+    while True:  # a state: the plan has run out
         with performer._lock:
-            after = [s for s in performer._plan if s.performance is wave
-                     and s.start > done["tick"]]
-        assert not after and performer.state()["playing"] is None
-        release.set()
-        while True:  # a state: the plan has run out
-            with performer._lock:
-                if not performer._plan:
-                    break
-            time.sleep(0.01)
+            if not performer._plan:
+                break
+        time.sleep(0.01)
+    performer.close()  # the goal log complete
     ticks, q = goals(log)
     assert np.ptp(q[ticks >= done["tick"]], axis=0).max() == 0.0
 
@@ -646,17 +642,8 @@ def test_a_second_restyle_while_the_first_is_planned_takes_the_newest_mood(monke
         events = performer.subscribe()
         wave = performer.perform("wave")
         next_event(events, "started", wave.id)
-        styled_once, release = threading.Event(), threading.Event()
-        styled = performer._styled
-
-        def held_after_styling(*args):
-            result = styled(*args)  # styled in the mood as it was when planning began
-            if _restyling_thread() and not styled_once.is_set():
-                styled_once.set()
-                assert release.wait(WAIT)
-            return result
-
-        monkeypatch.setattr(performer, "_styled", held_after_styling)
+        # held once styled, in the mood as it was when planning began
+        styled_once, release = hold_restyling(performer, monkeypatch, after=True)
         performer._planning = 1.0  # a splice far enough ahead that the held try is not late
         performer.set_mood("sad", ramp=0.0, restyle="now")
         assert styled_once.wait(WAIT)
