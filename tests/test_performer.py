@@ -738,3 +738,82 @@ def test_a_cut_in_on_its_way_in_waits_in_the_queue_and_makes_if_idle_busy(quiet)
     assert state["queue"] == [point.id] and wave.state == "cancelled"
     assert bow.state == "refused" and bow.refusal == "busy"
     assert point.wait(WAIT) == "done"
+
+
+def _mood_event(events: queue.SimpleQueue, pid: str) -> dict:
+    """The next `mood` event of performance `pid` (it must not end first)."""
+    while True:
+        event = events.get(timeout=WAIT)
+        if event["event"] == "mood" and event["id"] == pid:
+            return event
+        assert not (event["id"] == pid and event["event"] in FINAL), event
+
+
+def test_a_restyle_just_after_a_restyle_is_not_dropped_as_too_late(quiet):
+    """Re-styled sad, then happy while the sad rest is committed but not begun (the plan holds
+    the wave's first styling cut short and its sad rest): the happy re-styling is not dropped
+    as if the wave ended first, since it has seconds to go."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave")
+    next_event(events, "started", wave.id)
+    quiet._planning = 1.0  # the first re-styling splices about 1.3 s ahead
+    quiet.set_mood("sad", ramp=0.0, restyle="now")
+    while True:  # a state: the sad rest committed, not begun
+        with quiet._lock:
+            if wave.reason != "restyled":
+                first = next(s for s in quiet._plan if s.performance is wave)
+                assert first.end > quiet._tick, "the sad rest began: the window was missed"
+                # planning slow enough that the next splice comes after the first one's cut
+                quiet._planning = (first.end - quiet._tick + 20) / quiet.rate / 1.3 / 0.8
+                quiet.set_mood("happy", ramp=0.0, restyle="now")
+                break
+        time.sleep(0.001)
+    assert _mood_event(events, wave.id)["restyled"] is True  # the sad one
+    assert "ends first" not in _mood_event(events, wave.id).get("reason", "")
+    assert wave.wait(WAIT) == "done"
+
+
+def test_a_mood_changed_while_the_entry_is_found_is_not_lost(quiet, monkeypatch):
+    """The mood changes again while the sad re-styling's entry is being checked: the wave ends
+    in the newest mood."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave")
+    next_event(events, "started", wave.id)
+    held, release = threading.Event(), threading.Event()
+    find = quiet._find_entry
+
+    def holding(*args):
+        if _restyling_thread() and not held.is_set():
+            held.set()
+            assert release.wait(WAIT)
+        return find(*args)
+
+    monkeypatch.setattr(quiet, "_find_entry", holding)
+    quiet._planning = 1.0  # a splice far enough ahead that the held try is not late
+    quiet.set_mood("sad", ramp=0.0, restyle="now")
+    assert held.wait(WAIT)
+    quiet.set_mood("happy", ramp=0.0, restyle="now")
+    release.set()
+    assert wave.wait(WAIT) == "done"
+    assert "happy" in wave.emotion, wave.emotion
+
+
+def test_a_restyle_with_no_entry_goes_on_as_styled(quiet, monkeypatch):
+    """No bridge into the re-styled rest: the wave, which plays on, goes on as it was styled
+    (a mood event says why); it is not refused while its motion plays on."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave")
+    next_event(events, "started", wave.id)
+    find = quiet._find_entry
+
+    def none(*args):
+        if _restyling_thread():
+            return None, None, "every bridge from here leaves the joint ranges"
+        return find(*args)
+
+    monkeypatch.setattr(quiet, "_find_entry", none)
+    quiet.set_mood("sad", ramp=0.0, restyle="now")
+    kept = _mood_event(events, wave.id)
+    assert kept["restyled"] is False and "no entry" in kept["reason"]
+    assert quiet.state()["playing"] == wave.id
+    assert wave.wait(WAIT) == "done"

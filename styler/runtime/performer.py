@@ -370,9 +370,8 @@ class Performer:
                 if not self._splice(seg.start, None):  # the loop got there first
                     handle._stop_on_start = True
                     return
-                self._pending.extendleft(reversed(later))
+                self._queue_again(later)
                 self._end(handle, "cancelled", "cancelled by the caller")
-                self._wake.set()
                 return
             playing = self._playing is handle
         if playing:
@@ -854,7 +853,9 @@ class Performer:
             return lead  # no way out of the present motion here: a few ticks later
         if entry is None:
             with self._lock:
-                if handle in self._pending:
+                if handle in self._pending and restyled:  # it plays on as it was styled
+                    self._keep_styling(handle, f"no entry from the present motion: {why}")
+                elif handle in self._pending:
                     self._pending.remove(handle)
                     self._refuse(handle, "infeasible", f"no entry from the present motion: {why}")
             return
@@ -874,6 +875,8 @@ class Performer:
             if restyled and self._rest_too_late(handle, splice):
                 return
             late = max(1, self._tick - planned_at)
+            if restyled and self._mood is not mood:  # changed while the entry was found
+                return late
             if splice < self._tick + 1 or np.max(np.abs(self._splice_state(splice) - state)) \
                     > 1e-9:  # planning took longer than the lead, or the plan changed under us
                 return late
@@ -898,9 +901,7 @@ class Performer:
             for other in replaced:
                 if other not in again:
                     self._end(other, "cancelled", f"cut in by {handle.id}")
-            if again:
-                self._pending.extendleft(reversed(again))
-                self._wake.set()
+            self._queue_again(again)
             handle.emotion, handle.duration = played["emotion"], played["duration"]
             handle.markers = [dict(m) for m in played["markers"]]
             if restyled:
@@ -943,6 +944,14 @@ class Performer:
         threading.Thread(target=self._commit_next, kwargs={"cut_in": True, "only": handle},
                          daemon=True).start()
 
+    def _queue_again(self, handles: list[Performance]) -> None:
+        """Put gestures cut out of the plan back at the head of the queue, in order (lock
+        held): no longer committed, they have no entry until committed again."""
+        for handle in handles:
+            handle.entry = None
+        self._pending.extendleft(reversed(handles))
+        self._wake.set()
+
     def _progress_at(self, handle: Performance, splice: int) -> float:
         """The share of a playing gesture played by tick `splice` (lock held)."""
         played = (splice - handle._body_start) / self.rate
@@ -951,8 +960,8 @@ class Performer:
     def _rest_too_late(self, handle: Performance, splice: int) -> bool:
         """Whether a re-styled rest of `handle` spliced at `splice` would come after the
         gesture has ended (lock held); then the re-styling is dropped, and it ends as styled."""
-        seg = next((s for s in self._plan if s.performance is handle), None)
-        if seg is not None and splice < seg.end:
+        end = max((s.end for s in self._plan if s.performance is handle), default=None)
+        if end is not None and splice < end:  # (a rest re-styled before: its last segment)
             return False
         self._keep_styling(handle, "it ends first")
         return True
@@ -1005,8 +1014,7 @@ class Performer:
         if self._playing is not None:
             self._end(self._playing, "cancelled", reason)
         if requeue:
-            self._pending.extendleft(reversed(behind))
-            self._wake.set()
+            self._queue_again(behind)
         else:
             for handle in behind:
                 self._end(handle, "cancelled", reason)
