@@ -38,7 +38,6 @@ class Performance:
     entry: float | None = None  # s of transition before the gesture, once committed
     _done: threading.Event = field(default_factory=threading.Event, repr=False)
     _cancel: Any = field(default=None, repr=False)  # set by the performer
-    _progress: float = field(default=0.0, repr=False)  # share played, when re-styled
     _body_start: int = field(default=0, repr=False)  # tick of the gesture's first frame
     _stop_on_start: bool = field(default=False, repr=False)  # cancelled on its way in
 

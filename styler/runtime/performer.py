@@ -353,9 +353,7 @@ class Performer:
         self._ensure_running()
         with self._lock:
             if handle in self._pending and handle.reason == "restyled":
-                self._pending.remove(handle)  # playing, its rest being re-styled: drop that
-                handle.reason = ""
-                self._playing = handle
+                self._drop_restyling(handle)  # playing, its rest being re-styled: drop that
             elif handle in self._pending:
                 self._pending.remove(handle)
                 self._end(handle, "cancelled", "cancelled by the caller")
@@ -966,12 +964,16 @@ class Performer:
         self._keep_styling(handle, "it ends first")
         return True
 
-    def _keep_styling(self, handle: Performance, why: str) -> None:
-        """A re-styling that cannot be joined (`why`): the gesture goes on as it was styled
-        (lock held); a `mood` event says so."""
+    def _drop_restyling(self, handle: Performance) -> None:
+        """Forget a pending re-styling of the playing `handle` (lock held): it plays on."""
         self._pending.remove(handle)
         handle.reason = ""
         self._playing = handle
+
+    def _keep_styling(self, handle: Performance, why: str) -> None:
+        """A re-styling that cannot be joined (`why`): the gesture goes on as it was styled
+        (lock held); a `mood` event says so."""
+        self._drop_restyling(handle)
         self._emit("mood", handle, restyled=False, reason=f"the re-styled rest of {handle.id} "
                    f"could not be joined ({why}); it goes on as it was")
 
@@ -1267,10 +1269,10 @@ def markers(motion: Trajectory) -> list[tuple[str, float]]:
     return [(str(name), float(t) - t0) for name, t in motion.metadata.get("markers", ())]
 
 
-__all__ = ["FINAL", "Mood", "Performance", "Performer", "Segment", "markers"]
-
-
 def _why(report: Report) -> str:
     """What made a check fail, in a few words."""
     v = report.violations[0] if report.violations else None
     return f"{v.kind} on {v.joint}" if v else "not feasible"
+
+
+__all__ = ["FINAL", "Mood", "Performance", "Performer", "Segment", "markers"]

@@ -8,6 +8,7 @@ time it renders — EGL when there is no display and MUJOCO_GL is unset, else wh
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import os
 import re
@@ -168,8 +169,7 @@ def check_backend() -> None:
     renderer started in it (GLFW without a display makes a context that cannot render)."""
     gl = _gl_context(16, 16)
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # GLFW's, of a missing display: said below
+        with _quiet():  # GLFW's warnings of a missing display: said below
             gl.make_current()
             mujoco.MjrContext(mujoco.MjModel.from_xml_string("<mujoco/>"),
                               mujoco.mjtFontScale.mjFONTSCALE_100.value).free()
@@ -179,9 +179,17 @@ def check_backend() -> None:
                          source=f"MUJOCO_GL={chosen}" if chosen
                          else "rendering (MUJOCO_GL unset)") from None
     finally:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with _quiet():
             gl.free()
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Warnings silenced: GLFW warns of a missing display at every call (check_backend says
+    it once, in one line)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
 
 
 def view(
@@ -464,8 +472,7 @@ def _gl_context(width: int, height: int) -> Any:
             from mujoco.osmesa import GLContext
         else:
             GLContext = mujoco.GLContext
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # GLFW's of a missing display: check_backend's
+        with _quiet():
             return GLContext(width, height)
     except Exception as exc:  # leaving this block frees the half-made context, hook in place
         problem = _backend_problem(backend, exc)

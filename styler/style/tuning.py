@@ -39,6 +39,7 @@ AMPLITUDE_CAP = amplitude_part.RATIO_CAP
 """Largest amplitude factor (and inverse) of a group, given or accumulated over tunings: the
 cap of the learned amplitude ratios. The tempo factor is held to the learned TEMPO_CAP."""
 
+
 def max_lean() -> float:
     """Largest lean, rad: the chest's whole range of flexion in the arm model (1 rad); more is
     no lean the arm can make, and a number without a unit that large was surely meant in
@@ -46,6 +47,7 @@ def max_lean() -> float:
     arm = load_arm()
     k = JOINTS.index("sternum_flex")
     return float(arm.upper[k] - arm.lower[k])
+
 
 GROUPS: dict[str, tuple[str, ...]] = {
     **{c: (c,) for c in CATEGORIES},

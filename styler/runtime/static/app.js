@@ -121,19 +121,10 @@ async function refresh() {
   verdict.setAttribute("aria-busy", "true");
   verdict.className = "pending";
   verdict.textContent = "checking…";
-  if (unknownGesture !== null) { // said as the server says it, then the page goes on
-    const asked = await api("GET", `/check?${query({ ...c, gesture: unknownGesture })}`);
-    unknownGesture = null;
-    if (!asked.ok) {
-      clearTimeout(changeTimer);
-      verdict.className = "invalid";
-      verdict.setAttribute("aria-busy", "false");
-      verdict.textContent = "no verdict: fix the choice (see the message next to it)";
-      showError(asked.doc, "gesture");
-      return;
-    }
-  }
-  const { ok, doc } = await api("GET", `/check?${query(c)}`);
+  // an unknown gesture from the address is checked once, to say it as the server says it
+  const asked = unknownGesture === null ? c : { ...c, gesture: unknownGesture };
+  unknownGesture = null;
+  const { ok, doc } = await api("GET", `/check?${query(asked)}`);
   if (seq !== checkSeq) return; // a newer choice is on its way
   verdict.setAttribute("aria-busy", "false");
   if (!ok) {
