@@ -4,8 +4,10 @@ Run: python benchmarks/style.py [--data ../shared/data/bandai]
 Prints figures and ratios; asserts nothing. Aims (issue 12): a 10 s gesture at 100 Hz styled in
 at most 2 ms (median, 5,000x real time), learning from ten pairs in at most 2 s. "warm" is the
 library's case, a gesture styled again (with another emotion or intensity): its analysis (wrist
-path, periods) is kept; "cold" clears it first. The machine's load average is printed: on a
-shared machine the figures are upper bounds.
+path, periods) is kept; "cold" clears it first. The synthetic emotion only slows the gesture,
+so the shipped emotions are timed too (a sharpened motion, such as youthful's, costs more: it
+keeps its swing). The machine's load average is printed: on a shared machine the figures are
+upper bounds.
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 from conftest import keyed_motion
 
+from styler.resources import emotions_dir
 from styler.robot.arm import load_arm
 from styler.style import transform as transform_module
 from styler.style.transform import learn, style
+from styler.style.transform_file import read_transform
 
 
 def best(fn, repeat: int = 5) -> float:
@@ -82,6 +86,13 @@ def main() -> None:
     t_cold = median(cold(lambda: style(g, transform, arm=arm)), 100)
     t_best = best(lambda: style(g, transform, arm=arm), 50)
     t_cpu = median(lambda: style(g, transform, arm=arm), clock=time.thread_time)
+    shipped = {}
+    for path in sorted(emotions_dir().glob("*.json")):
+        if path.name != "recipes.json":
+            emotion = read_transform(path)
+            style(g, emotion, arm=arm)
+            shipped[emotion.name] = median(lambda e=emotion: style(g, e, arm=arm), 50)
+    slowest = max(shipped, key=shipped.get)
     fps = len(g) / t_warm
     print(f"synthetic 10 s, 100 Hz gesture ({len(g)} frames); load average "
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
@@ -92,6 +103,9 @@ def main() -> None:
     print(f"  apply, median CPU time:     {t_cpu * 1e3:8.2f} ms  (the thread's own time: not the "
           "time it waited for a core)")
     print(f"  apply, median cold:         {t_cold * 1e3:8.2f} ms")
+    print(f"  apply a shipped emotion:    {np.median(list(shipped.values())) * 1e3:8.2f} ms  "
+          f"(median over the {len(shipped)}; slowest {slowest}, "
+          f"{shipped[slowest] * 1e3:.2f} ms: a sharpened motion keeps its swing)")
     print(f"  frames styled per second:   {fps:10.0f}")
     print(f"  faster than real time:      {g.duration / t_warm:10.0f}x  (aim >= 5000x)")
     if args.data:

@@ -1,6 +1,9 @@
 """The components beyond the paper, each on a synthetic pair whose effect is known exactly, and
 the rule that switching them all off is the paper's method."""
 
+from dataclasses import replace
+from itertools import pairwise
+
 import numpy as np
 import pytest
 from conftest import keyed_motion, swing
@@ -9,6 +12,7 @@ from hypothesis import strategies as st
 
 from styler.motion.trajectory import Trajectory
 from styler.robot.arm import CATEGORY_INDEX, JOINTS, load_arm
+from styler.style.amplitude import largest
 from styler.style.components import (
     REGISTRY,
     gating,
@@ -20,7 +24,7 @@ from styler.style.components import (
     saturation,
     texture,
 )
-from styler.style.components.base import Component, Stage, numbers, weighted_sum
+from styler.style.components.base import Component, Stage, Styling, numbers, weighted_sum
 from styler.style.periods import wrist_speed
 from styler.style.transform import COMPONENTS, LearnSettings, learn, style
 from styler.style.transform_file import read_transform, write_transform
@@ -147,6 +151,78 @@ def test_texture_reaches_the_learned_speed_where_it_can():
         out, gain = texture.sharpen(motion.times, wobbly, target, 0.3)
         assert (gain > 1) == (ratio > 1)
         assert texture.mean_speed(motion.times, out) == pytest.approx(target, rel=0.03)
+
+
+def straight_swing(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """Per category, the mean over periods of the largest distance from the period's straight
+    chord, on every frame (the paper's eq. 5, written out)."""
+    per_period = []
+    for a, b in pairwise(bounds):
+        u = ((times[a:b + 1] - times[a]) / (times[b] - times[a]))[:, None]
+        off = positions[a:b + 1] - (positions[a] * (1 - u) + positions[b] * u)
+        per_period.append([np.linalg.norm(off[:, idx], axis=1).max()
+                           for idx in CATEGORY_INDEX.values()])
+    return np.mean(per_period, axis=0)
+
+
+def wobbly_swing() -> tuple[Trajectory, np.ndarray, np.ndarray]:
+    """The swing with a 3 Hz wobble on every joint, and its basic periods (frame indices)."""
+    motion = swing(KEYS)
+    wobble = 0.02 * np.sin(2 * np.pi * 3 * motion.times)[:, None] \
+        * np.random.default_rng(0).uniform(0.5, 1, 9)
+    bounds = np.searchsorted(motion.times, KEYS)
+    return motion, motion.positions + wobble, bounds
+
+
+def test_sharpening_keeps_each_groups_swing_and_smoothing_is_left_as_it_is():
+    motion, wobbly, bounds = wobbly_swing()
+    before = straight_swing(motion.times, wobbly, bounds)
+    target = texture.mean_speed(motion.times, wobbly) * 1.3
+    free, free_gain = texture.sharpen(motion.times, wobbly, target, 0.3)
+    kept, gain = texture.sharpen(motion.times, wobbly, target, 0.3, bounds)
+    assert free_gain > 1 and gain >= free_gain  # aims again at what the kept swing left
+    assert np.max(straight_swing(motion.times, free, bounds) / before) > 1.05  # overshoot
+    assert straight_swing(motion.times, kept, bounds) == pytest.approx(before, rel=0.02)
+    assert np.allclose(kept[[0, -1]], wobbly[[0, -1]])  # starts and ends where it did
+    speed = texture.mean_speed(motion.times, kept)
+    assert texture.mean_speed(motion.times, wobbly) < speed <= target * 1.03
+    slower = texture.mean_speed(motion.times, wobbly) * 0.85
+    smooth, smooth_gain = texture.sharpen(motion.times, wobbly, slower, 0.3, bounds)
+    assert smooth_gain < 1
+    assert np.array_equal(smooth, texture.sharpen(motion.times, wobbly, slower, 0.3)[0])
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.1, 2.0), st.floats(0.2, 3.0), st.floats(0.0, 1.0))
+def test_between_inverts_a_speed_linear_in_log_gain(offset, slope, where):
+    gains = np.concatenate((texture.COARSE_GAINS, texture.fine_gains(5)))
+    speeds = offset + slope * np.log(gains)
+    aim = float(np.interp(where, [0, 1], [speeds.min(), speeds.max()]))
+    assert np.log(texture.between(gains, speeds, aim)) == pytest.approx(
+        (aim - offset) / slope, abs=1e-9)
+
+
+def test_frame_bounds_are_the_first_frames_reading_each_boundary():
+    motion = swing(KEYS)
+    bounds = np.searchsorted(motion.times, KEYS)
+    at = Styling(motion, bounds, np.zeros(len(motion)), 0.3, load_arm(), motion.times)
+    assert np.array_equal(at.frame_bounds(), bounds)  # the input's own frames
+    source = np.linspace(motion.times[0], motion.times[-1], 2 * len(motion) - 1)  # twice the rate
+    stretched = replace(at, times=source, source=source)
+    assert np.array_equal(stretched.frame_bounds(), 2 * bounds)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_largest_is_the_largest_norm_per_category_and_period(seed):
+    rng = np.random.default_rng(seed)
+    off = rng.normal(size=(40, len(JOINTS)))
+    starts = np.sort(rng.choice(np.arange(1, 40), 4, replace=False))
+    starts = np.concatenate(([0], starts))
+    ends = np.concatenate((starts[1:], [40]))
+    expected = [[np.linalg.norm(off[a:b][:, idx], axis=1).max() for idx in CATEGORY_INDEX.values()]
+                for a, b in zip(starts, ends, strict=True)]
+    assert np.allclose(largest(off, starts), expected, rtol=1e-12)
 
 
 @settings(max_examples=30, deadline=None)

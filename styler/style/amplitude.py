@@ -39,6 +39,11 @@ RATIO_CAP = 4.0
 still neutral take than about the emotion."""
 
 
+MEMBERS = np.array([[j in idx for idx in CATEGORY_INDEX.values()]
+                    for j in range(sum(len(idx) for idx in CATEGORY_INDEX.values()))], dtype=float)
+"""(joints, categories): 1 where the joint is in the category (sums squares per category)."""
+
+
 def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
     """Per frame, the chord of its basic period through the period endpoints (see above)."""
     if len(bounds) == 2:
@@ -74,8 +79,9 @@ def hermite_basis(knots: np.ndarray, times: np.ndarray) -> sparse.csr_matrix:
     u2, u3 = u * u, u * u * u
     weights = np.hstack([2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * h, 3 * u2 - 2 * u3,
                          (u3 - u2) * h])
+    k = k.astype(np.int32)  # sparse's own index type: no conversion on construction
     columns = np.stack([k, len(knots) + k, k + 1, len(knots) + k + 1], axis=1)
-    rows = np.arange(0, weights.size + 1, 4)
+    rows = np.arange(0, weights.size + 1, 4, dtype=np.int32)
     return sparse.csr_matrix((weights.ravel(), columns.ravel(), rows),
                              shape=(len(times), 2 * len(knots)))
 
@@ -91,12 +97,14 @@ def hermite(knots: np.ndarray, values: np.ndarray, slopes: np.ndarray,
 
 def deviations(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
     """d per (period, category): the largest distance from the period's chord (rad)."""
-    off = positions - chords(times, positions, bounds)
-    out = np.zeros((len(bounds) - 1, len(CATEGORIES)))
-    for c, idx in enumerate(CATEGORY_INDEX.values()):
-        dist = np.linalg.norm(off[:, idx], axis=1)
-        out[:, c] = np.maximum.reduceat(dist, bounds[:-1])[: len(bounds) - 1]
-    return out
+    return largest(positions - chords(times, positions, bounds), bounds[:-1])
+
+
+def largest(off: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """Per (period, category), the largest norm of the offsets `off` (frames, joints) over the
+    category's joints, the periods beginning at rows `starts` (strictly increasing)."""
+    return np.maximum.reduceat(np.sqrt((off * off) @ MEMBERS), starts, axis=0)
+
 
 
 def ratios(d_neutral: Mapping[str, float], d_emotional: Mapping[str, float]) -> dict[str, float]:

@@ -559,7 +559,7 @@ def _finish(times: np.ndarray, positions: np.ndarray, source: np.ndarray,
             at: Styling) -> np.ndarray:
     """The poses after the finishing components, the gesture's anchors, then the limits, on the
     re-timed motion at `times` (`source`: the input time each output frame reads from)."""
-    at = replace(at, times=times)
+    at = replace(at, times=times, source=source)
     finished = _run(Stage.FINISH, positions, steps, blend, gates, at)
     if finished is not positions:  # angles stay angles (as after the spatial stage)
         finished = np.clip(finished, -np.pi, np.pi)

@@ -83,11 +83,23 @@ class Styling:
     arm: Arm
     times: np.ndarray  # frame times of what a stage shapes: the input's, or the re-timed ones
     kept: dict[str, Any] = field(default_factory=dict)  # what `input_fact` computed, by name
+    source: np.ndarray | None = None  # the input time each frame of `times` reads from (None:
+    # `times` are the input's own)
 
     @property
     def duration(self) -> float:
         """Length of `times` (s), as Trajectory.duration."""
         return float(self.times[-1] - self.times[0])
+
+    def frame_bounds(self) -> np.ndarray:
+        """The input's basic periods as frames of `times`: the first frame reading from each
+        interior boundary (the first and last frame at the ends; periods left without a frame
+        of their own merge)."""
+        if self.source is None:
+            return self.bounds
+        inner = np.searchsorted(self.source, self.motion.times[self.bounds[1:-1]])
+        return np.unique(np.concatenate(([0], np.clip(inner, 0, len(self.source) - 1),
+                                         [len(self.source) - 1])))
 
     def input_fact(self, name: str, compute: Callable[[], Any]) -> Any:
         """A figure of the input motion, computed once per input (`kept` lives as long as the

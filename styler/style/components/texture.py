@@ -7,6 +7,16 @@ its difference from a Gaussian low-pass of width τc (the motion's characteristi
 closest to the target (a sharper, jerkier motion for G > 1, a smoother one for G < 1). The
 detail's straight line from its first to its last value counts as motion, not detail, so the
 motion starts and ends exactly where it did.
+
+Sharpening also swings farther: the detail's overshoot adds to every period's chord deviation,
+which is the amplitude transform's to set. So after G > 1 each joint group's deviation from
+its periods' straight chords is scaled back to its swing before (`Swing`), and G aims once more
+at the speed that left. On the leave-one-content-out experiment this took the pooled amplitude
+error from 0.80 to 0.77 (the paper's 0.75), and from 0.89 to 0.86 on actions not learned from
+(the paper's 0.87), for mean joint speed 0.77 to 0.79 and 0.916 to 0.922. Smoothing (G < 1)
+is left as it is: keeping its swing too moved the knock's contacts off the elbow's turning
+points (up to 48 ms, against 13), for nested scores no better overall (0.918 and 0.867, one
+pair and pooled, against 0.915 and 0.870).
 """
 
 from __future__ import annotations
@@ -20,6 +30,7 @@ import numpy as np
 from scipy import fft
 from scipy.ndimage import gaussian_filter1d
 
+from styler.style.amplitude import MEMBERS, MIN_AMPLITUDE, largest
 from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
 from styler.style.pooling import Shrinkage, log_pool
 from styler.style.speed import TEMPO_CAP
@@ -104,10 +115,12 @@ def velocity_at(times: np.ndarray, positions: np.ndarray, idx: np.ndarray) -> np
             + (h1s - h0s) * positions[idx]) / (h0 * h1 * (h0 + h1))
 
 
-def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
-            sigma: float) -> tuple[np.ndarray, float]:
+def sharpen(times: np.ndarray, positions: np.ndarray, target: float, sigma: float,
+            bounds: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Positions whose mean joint speed is as close to `target` (rad/s) as a detail gain allows,
-    and that gain; `sigma` (s) is the low-pass width separating detail from the motion."""
+    and that gain; `sigma` (s) is the low-pass width separating detail from the motion. With
+    `bounds` (basic periods, as frame indices), a sharpened motion (gain above 1) keeps each
+    joint group's swing (`Swing`), and the gain aims once more at what that left of the target."""
     if sigma <= 0 or len(times) < 5:
         return positions, 1.0
     positions = np.asarray(positions, dtype=float)
@@ -131,18 +144,104 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float,
 
     buffer = np.empty((COARSE, len(v_detail)))  # one for both searches (a large allocation)
 
-    def best(gains: np.ndarray) -> int:
-        speeds = np.multiply.outer(gains, v_detail, out=buffer)
-        speeds += v_low
-        speeds = np.abs(speeds, out=speeds).mean(axis=1)
-        miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
+    def speeds(gains: np.ndarray) -> np.ndarray:
+        out = np.multiply.outer(gains, v_detail, out=buffer)
+        out += v_low
+        return np.abs(out, out=out).mean(axis=1)
+
+    def closest(gains: np.ndarray, speed: np.ndarray, aim: float) -> int:
+        miss = np.abs(speed - aim) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
         return int(np.argmin(miss))
 
-    gains = fine_gains(best(COARSE_GAINS))
-    gain = float(gains[best(gains)])
+    coarse = speeds(COARSE_GAINS)
+    gains = fine_gains(closest(COARSE_GAINS, coarse, target))
+    fine = speeds(gains)
+    gain = float(gains[closest(gains, fine, target)])
+    if bounds is None or len(bounds) < 2 or gain <= 1.0:  # smoothing, or as it was
+        detail *= gain
+        detail += low
+        return detail, gain
+    swing = Swing(times, bounds, idx)
+    before = swing.of(positions[swing.rows])
+    v_at = v_low.reshape(len(idx), -1), v_detail.reshape(len(idx), -1)
+    ratio = swing.ratio(before, low[swing.rows] + gain * detail[swing.rows])
+    v_chord = swing.chord_velocity(low[bounds] + gain * detail[bounds])
+    got = float(np.abs(v_chord + ratio * (v_at[0] + gain * v_at[1] - v_chord)).mean())
+    if got > 0:  # aim again, between the gains already tried
+        gain = between(np.concatenate((COARSE_GAINS, gains)), np.concatenate((coarse, fine)),
+                       target * target / got)
     detail *= gain
     detail += low
-    return detail, gain
+    return swing.scaled(detail, swing.ratio(before, detail[swing.rows])), gain
+
+
+def between(gains: np.ndarray, speeds: np.ndarray, aim: float) -> float:
+    """The gain whose speed is `aim`, interpolated (in log gain) between the tried gain closest
+    to it and a neighbour on the aim's other side; that closest gain if none is."""
+    gains, first = np.unique(gains, return_index=True)  # in order, each gain once
+    gains, speeds = np.log(gains), speeds[first]
+    i = int(np.argmin(np.abs(speeds - aim)))
+    for j in (i - 1, i + 1):
+        if 0 <= j < len(gains) and (speeds[j] - aim) * (speeds[i] - aim) < 0:
+            t = (aim - speeds[i]) / (speeds[j] - speeds[i])
+            return float(np.exp(gains[i] + t * (gains[j] - gains[i])))
+    return float(np.exp(gains[i]))
+
+
+class Swing:
+    """How far each joint group swings: per category, the mean over basic periods of the
+    largest distance from the period's straight chord (the paper's measure, eq. 5), read on the
+    sampled frames `idx` and the period ends (`rows`: fast, the same frames for every gain).
+    A straight chord is linear in the period's end poses, and its velocity is their slope."""
+
+    def __init__(self, times: np.ndarray, bounds: np.ndarray, idx: np.ndarray) -> None:
+        mask = np.zeros(len(times), dtype=bool)
+        mask[idx] = mask[bounds] = True
+        self.rows = np.flatnonzero(mask)
+        self.bounds = bounds
+        self.starts = np.searchsorted(self.rows, bounds[:-1])  # each period's first row
+        self.ends = np.searchsorted(self.rows, bounds)  # the period ends' rows
+        period = np.minimum(np.searchsorted(bounds, np.arange(len(times)), side="right") - 1,
+                            len(bounds) - 2)  # of every frame, the last one in the last period
+        start, end = times[bounds[period]], times[bounds[period + 1]]
+        u = ((times - start) / (end - start))[:, None]
+        self.weights = period, 1 - u, u  # every frame's chord from its period's two ends
+        self.on_rows = tuple(w[self.rows] for w in self.weights)
+        self.span, self.of_idx = np.diff(times[bounds])[:, None], period[idx]
+
+    @staticmethod
+    def chord(ends: np.ndarray, weights: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
+        """The straight chords through the period ends `ends` (bounds, joints), on the frames
+        of `weights` (`Swing.weights`, or `.on_rows`)."""
+        period, w_start, w_end = weights
+        out = ends[period] * w_start
+        out += ends[period + 1] * w_end
+        return out
+
+    def of(self, positions: np.ndarray) -> np.ndarray:
+        """The swing per category (len(CATEGORIES),), rad, of `positions` on `rows`."""
+        off = positions - self.chord(positions[self.ends], self.on_rows)
+        return largest(off, self.starts).sum(axis=0) / len(self.starts)
+
+    def ratio(self, swing: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """Per joint (9,), the scale of the deviation from the chords that gives `positions`
+        (on `rows`) the swing `swing` again (1 for a still category)."""
+        now = self.of(positions)
+        moving = (now > MIN_AMPLITUDE) & (swing > MIN_AMPLITUDE)
+        return MEMBERS @ np.where(moving, swing / np.where(moving, now, 1.0), 1.0)
+
+    def chord_velocity(self, ends: np.ndarray) -> np.ndarray:
+        """The chords' velocity at the sampled frames, given the period ends (bounds, joints)."""
+        return (np.diff(ends, axis=0) / self.span)[self.of_idx]
+
+    def scaled(self, positions: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+        """`positions` (every frame; changed in place) with their deviation from the chords
+        scaled by `ratio` per joint."""
+        chord = self.chord(positions[self.bounds], self.weights)
+        positions -= chord
+        positions *= ratio
+        positions += chord
+        return positions
 
 
 @dataclass(frozen=True)
@@ -174,7 +273,7 @@ class Texture(Component[TextureParams]):
         target = ratio * at.input_fact("mean_speed", lambda: mean_speed(at.motion.times,
                                                                         at.motion.positions))
         sigma = at.tau_c * at.duration / at.motion.duration
-        return sharpen(at.times, value, target, sigma)[0]
+        return sharpen(at.times, value, target, sigma, at.frame_bounds())[0]
 
     def pool(self, params: Sequence[TextureParams], shrinkage: Shrinkage) -> TextureParams:
         """The speed ratio pooled in log space (family "speed")."""
