@@ -141,18 +141,6 @@ def test_reach_scales_the_whole_take_excursion():
     assert np.allclose(out.positions, wide.positions, atol=1e-9)
 
 
-def test_texture_reaches_the_learned_speed_where_it_can():
-    motion = swing(KEYS)
-    rng = np.random.default_rng(0)
-    wobbly = motion.positions + 0.02 * np.sin(2 * np.pi * 3 * motion.times)[:, None] \
-        * rng.uniform(0.5, 1, 9)
-    for ratio in (1.2, 0.9):
-        target = texture.mean_speed(motion.times, wobbly) * ratio
-        out, gain = texture.sharpen(motion.times, wobbly, target, 0.3)
-        assert (gain > 1) == (ratio > 1)
-        assert texture.mean_speed(motion.times, out) == pytest.approx(target, rel=0.03)
-
-
 def straight_swing(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
     """Per category, the mean over periods of the largest distance from the period's straight
     chord, on every frame (the paper's eq. 5, written out)."""
@@ -174,6 +162,15 @@ def wobbly_swing() -> tuple[Trajectory, np.ndarray, np.ndarray]:
     return motion, motion.positions + wobble, bounds
 
 
+def test_texture_reaches_the_learned_speed_where_it_can():
+    motion, wobbly, _ = wobbly_swing()
+    for ratio in (1.2, 0.9):
+        target = texture.mean_speed(motion.times, wobbly) * ratio
+        out, gain = texture.sharpen(motion.times, wobbly, target, 0.3)
+        assert (gain > 1) == (ratio > 1)
+        assert texture.mean_speed(motion.times, out) == pytest.approx(target, rel=0.03)
+
+
 def test_sharpening_keeps_each_groups_swing_and_smoothing_is_left_as_it_is():
     motion, wobbly, bounds = wobbly_swing()
     before = straight_swing(motion.times, wobbly, bounds)
@@ -190,6 +187,19 @@ def test_sharpening_keeps_each_groups_swing_and_smoothing_is_left_as_it_is():
     smooth, smooth_gain = texture.sharpen(motion.times, wobbly, slower, 0.3, bounds)
     assert smooth_gain < 1
     assert np.array_equal(smooth, texture.sharpen(motion.times, wobbly, slower, 0.3)[0])
+
+
+def test_styling_with_texture_keeps_the_swing_of_a_sharpened_gesture():
+    motion, wobbly, bounds = wobbly_swing()
+    neutral = Trajectory(motion.times, wobbly, boundaries=tuple(KEYS[1:-1]))
+    jittery = neutral.replace(positions=motion.positions + 3 * (wobbly - motion.positions))
+    t = learn(neutral, jittery, name="jittery")
+    assert t.components["texture"].speed_ratio > 1.2
+    out = only("texture", neutral, t, parts=())
+    assert texture.mean_speed(out.times, out.positions) > 1.1 * texture.mean_speed(
+        neutral.times, wobbly)
+    assert straight_swing(out.times, out.positions, bounds) == pytest.approx(
+        straight_swing(neutral.times, wobbly, bounds), rel=0.02)
 
 
 @settings(max_examples=50, deadline=None)
