@@ -63,6 +63,14 @@ class SafetySettings:
     watchdog: int  # servo Bus Watchdog (98), 20 ms units, 0 = off
 
 
+def watchdog_warning(config: ArmConfig) -> str | None:
+    """What to tell whoever streams to an arm whose bus watchdog is off (None when it is on)."""
+    if config.safety.watchdog:
+        return None
+    return ("safety.watchdog is 0 (off) in the arm configuration: if styler stops mid-motion, "
+            "the servos keep their last goal")
+
+
 @dataclass(frozen=True)
 class PlaybackSettings:
     """What happens after the last frame."""

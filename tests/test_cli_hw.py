@@ -241,6 +241,25 @@ def test_slow_replies_are_a_timeout_fault_not_garbled_ones(fake, tmp_path, motio
         assert run_log(log)[1]["fault"] == "timeout"
 
 
+def test_a_configuration_with_the_watchdog_off_is_warned_of_before_streaming(fake, tmp_path,
+                                                                              motion_file):
+    toml = tmp_path / "arm.toml"
+    text = (REPO / "hw" / "arm9.toml").read_text()
+    assert "watchdog = 10 " in text
+    toml.write_text(text.replace("watchdog = 10 ", "watchdog = 0 "))
+    bus_process = fake()
+    bus_process.hold()
+    code, out, err = finished(styler_play(bus_process, tmp_path / "run.jsonl", "neutral",
+                                          motion_file, "--config", toml))
+    assert code == 0, out + err
+    assert err.splitlines() == ["styler: warning: safety.watchdog is 0 (off) in the arm "
+                                "configuration: if styler stops mid-motion, the servos keep "
+                                "their last goal"]
+    code, out, err = finished(styler_play(bus_process, tmp_path / "again.jsonl", "neutral",
+                                          motion_file))
+    assert code == 0 and "watchdog" not in err, out + err
+
+
 def test_tracking_error_beyond_the_limit_turns_torque_off_when_configured(fake, tmp_path,
                                                                           motion_file):
     toml = tmp_path / "arm.toml"

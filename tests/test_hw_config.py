@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hw.config import default_config, load_config
+from hw.config import default_config, load_config, watchdog_warning
 from styler.errors import InputError
 from styler.robot.arm import JOINTS, load_arm
 
@@ -39,6 +39,13 @@ def write(tmp_path, text):
     path = tmp_path / "arm.toml"
     path.write_text(text)
     return path
+
+
+def test_only_a_watchdog_that_is_off_is_warned_of(tmp_path):
+    assert watchdog_warning(default_config()) is None
+    off = load_config(write(tmp_path, "[safety]\nwatchdog = 0\n"))
+    assert "safety.watchdog is 0 (off)" in watchdog_warning(off)
+    assert watchdog_warning(load_config(write(tmp_path, "[safety]\nwatchdog = 1\n"))) is None
 
 
 def test_partial_file_keeps_defaults_and_mirrors(tmp_path):

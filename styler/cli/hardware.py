@@ -16,7 +16,7 @@ from typing import TextIO
 import numpy as np
 
 from hw.bus import BusError, check_free
-from hw.config import BAUD_RATES, MAX_ID, load_config
+from hw.config import BAUD_RATES, MAX_ID, load_config, watchdog_warning
 from hw.stream import Progress, Refused, StreamResult
 from styler.errors import InputError
 from styler.library.prepare import Prepared
@@ -144,8 +144,11 @@ def run_play(prepared: Prepared, *, port: str | None, baud: int | None = None, r
         return 1
     motion = prepared.playable
     name = motion.metadata.get("name") or "gesture"
+    arm_config = load_config(config)
+    if (unguarded := watchdog_warning(arm_config)) is not None:
+        print(f"styler: warning: {unguarded}", file=err)
     header = (f"{prepared.emotion} {name}: {motion.duration:.2f} s, checked feasible; "
-              f"streaming at {rate:g} Hz to {port or load_config(config).bus.port}")
+              f"streaming at {rate:g} Hz to {port or arm_config.bus.port}")
     line = _ProgressLine(out, header)
     try:
         result = play(prepared, "hw", port=port, baud=baud, rate=rate, config_path=config, log=log,

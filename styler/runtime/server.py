@@ -413,12 +413,15 @@ def run(*, sim: bool, port: str | None = None, config: str | None = None,
     then open the backend and serve. InputError for bad input; a bus that is not as configured
     prints one line and returns 1."""
     from hw.bus import BusError
+    from hw.config import watchdog_warning
     from styler.runtime.backends import HwBackend, SimBackend
 
     sock = listen(http_host, http_port, allow_remote)
     try:
         backend = SimBackend(log=log) if sim else HwBackend(port, config=config, baud=baud,
                                                             log=log)
+        if not sim and (unguarded := watchdog_warning(backend.config)) is not None:
+            print(f"styler serve: warning: {unguarded}", file=err or sys.stderr)
         # beyond this machine, names only: a client must not make it read the host's files
         library = Library(files=is_loopback(sock.getsockname()[0]))
         performer = Performer(backend, rate=rate, idle=idle, prepare_ahead=prepare_ahead,
