@@ -151,6 +151,27 @@ def test_an_output_that_cannot_be_written_is_refused_before_any_work(tmp_path, s
     assert list(out.iterdir()) == [] and (tmp_path / "keep.csv").read_text() == "old"
 
 
+def test_an_output_that_is_an_input_is_refused_and_left_as_it_was(tmp_path, no_work, capsys):
+    """`apply -o` onto the emotion or gesture read, `learn -o` onto a take: each would replace
+    an input by another kind of file."""
+    emotion = tmp_path / "mine.json"
+    emotion.write_bytes((REPO / "trajectories" / "emotions" / "angry.json").read_bytes())
+    gesture = tmp_path / "knock.json"
+    gesture.write_bytes((REPO / "trajectories" / "gestures" / "knock.json").read_bytes())
+    before = {p.name: p.read_bytes() for p in (emotion, gesture)}
+    cases = [
+        ["apply", emotion, "knock", "-o", emotion],
+        ["apply", f"{emotion}@0.5+sad@0.5", "knock", "-o", emotion],
+        ["apply", "angry", gesture, "-o", gesture],
+        ["learn", gesture, emotion, "-o", emotion],
+    ]
+    for argv in cases:
+        code, stdout, err = run(argv, capsys)
+        assert code == 2 and err.count("\n") == 1 and stdout == "", (argv, err)
+        assert f"-o: {argv[-1]}: is also an input" in err, (argv, err)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
 def test_hw_header_prints_only_once_the_bus_streams(monkeypatch, capsys, tmp_path):
     from hw.bus import BusError
     from hw.stream import Progress

@@ -13,7 +13,7 @@ import math
 import os
 import re
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from styler import __version__
@@ -137,6 +137,17 @@ def _output(path: str | None, option: str = "-o", suffixes: Sequence[str] = ()) 
     check_output(path, option)
 
 
+def _not_an_input(path: str | None, inputs: Iterable[str], option: str = "-o") -> None:
+    """Refuse an output file that is one of the command's input files (it would be replaced
+    by something else: a transform by a trajectory, a take by a transform)."""
+    if path is None or not Path(path).exists():
+        return
+    for given in inputs:
+        if Path(given).is_file() and Path(given).samefile(path):
+            raise InputError(f"is also an input ({given}); write the result to another file",
+                             source=option, field=str(path))
+
+
 def _positive(value: float | None, option: str, unit: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise InputError(f"must be a positive number of {unit}, got {value:g}", source=option)
@@ -177,6 +188,7 @@ def cmd_learn(args: argparse.Namespace) -> int:
 
     _output(args.output, "-o", (".json",))
     files = [str(f) for f in args.takes]
+    _not_an_input(args.output, files)
     if len(files) % 2:
         raise InputError("give the takes in pairs: NEUTRAL EMOTIONAL [NEUTRAL EMOTIONAL ...]",
                          field="takes")
@@ -285,6 +297,8 @@ def cmd_apply(args: argparse.Namespace) -> int:
     from styler.motion.trajectory import check_rate
 
     _output(args.output, "-o", TRAJECTORY_FILES)
+    _not_an_input(args.output, [args.gesture, *(term.rpartition("@")[0] or term
+                                                for term in args.emotion.split("+"))])
     _positive(args.rate, "--rate", "Hz")
     if args.rate is not None:
         check_rate(args.rate)
