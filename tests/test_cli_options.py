@@ -151,6 +151,15 @@ def test_an_output_that_cannot_be_written_is_refused_before_any_work(tmp_path, s
     assert list(out.iterdir()) == [] and (tmp_path / "keep.csv").read_text() == "old"
 
 
+def test_usage_errors_begin_as_every_error_and_point_to_the_commands_help(capsys):
+    cases = [(["learn"], "styler learn"), (["apply", "angry"], "styler apply"),
+             (["servos", "scan", "--baud", "x"], "styler servos scan")]
+    for argv, command in cases:
+        code, stdout, err = run(argv, capsys)
+        assert code == 2 and stdout == "" and err.count("\n") == 1, (argv, err)
+        assert err.startswith("styler: error: ") and err.endswith(f"(see {command} --help)\n")
+
+
 def test_an_output_that_is_an_input_is_refused_and_left_as_it_was(tmp_path, no_work, capsys):
     """`apply -o` onto the emotion or gesture read, `learn -o` onto a take: each would replace
     an input by another kind of file."""

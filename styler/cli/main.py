@@ -39,10 +39,10 @@ EXAMPLES = {
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with one-line usage errors (exit 2)."""
+    """argparse with one-line usage errors (exit 2), begun as every other error is."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"styler: error: {message} (see {self.prog} --help)\n")
 
 
 def _floats(text: str) -> tuple[float, ...]:
