@@ -84,6 +84,7 @@ def bad_cases(tmp, neutral, slow, gesture):
         (["apply", "neutral", "no-such-gesture", "-o", tmp / "o.csv"], "unknown gesture"),
         (["apply", "neutral", gesture, "-o", tmp / "o.csv", "--intensity", "5"], "intensity"),
         (["apply", "neutral", gesture, "-o", tmp / "o.csv", "--parts", "color"], "part"),
+        (["apply", "neutral", gesture, "-o", tmp / "o.csv", "--parts", ","], "at least one part"),
         (["apply", "neutral", gesture, "-o", tmp / "o.xlsx"], "o.xlsx"),
         (["apply", tmp / "broken.json", gesture, "-o", tmp / "o.csv"], "broken.json"),
         (["import-bvh", tmp / "missing.bvh", "-o", tmp / "o.csv"], "missing.bvh"),

@@ -75,6 +75,13 @@ def _parts(text: str) -> tuple[str, ...]:
     return tuple(p.strip() for p in text.split(",") if p.strip())
 
 
+def _some_parts(text: str) -> tuple[str, ...]:
+    """--parts: at least one (none would leave only the components beyond the paper)."""
+    if not (parts := _parts(text)):
+        raise argparse.ArgumentTypeError("name at least one part: speed, amplitude")
+    return parts
+
+
 def _variants(text: str) -> dict[str, dict]:
     """The variants named by one --variants: all, or names separated by ';' or by ','.
     Some names hold commas ("default, pooled"), so a comma list is read as the one way it
@@ -628,7 +635,7 @@ def _add_style_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("gesture", metavar="GESTURE", help="gesture name or trajectory/gesture file")
     p.add_argument("--intensity", type=float, default=1.0,
                    help="0 neutral, 1 learned emotion, up to 2 extrapolates (default 1)")
-    p.add_argument("--parts", type=_parts, default=("speed", "amplitude"),
+    p.add_argument("--parts", type=_some_parts, default=("speed", "amplitude"),
                    help="comma-separated parts to apply: speed,amplitude (default both)")
     p.add_argument("--speed-mode", choices=("ratio", "replace"), default="ratio",
                    help="substitute the frame distribution by ratio (default) or replace it")
