@@ -60,9 +60,18 @@ def test_resample_is_smooth_and_exact_on_polynomials():
 
 
 def test_shift_to_zero():
-    traj = Trajectory(np.array([1.0, 2.0, 3.0]), np.zeros((3, 9)), boundaries=(2.0,))
+    traj = Trajectory(np.array([1.0, 2.0, 3.0]), np.zeros((3, 9)), boundaries=(2.0,),
+                      metadata={"markers": [["tap", 2.5]], "anchors": [[1.5, 2.0]]})
     z = traj.shifted_to_zero()
     assert z.times[0] == 0.0 and z.boundaries == (1.0,)
+    assert z.metadata["markers"] == [["tap", 1.5]] and z.metadata["anchors"] == [[0.5, 1.0]]
+
+
+@pytest.mark.parametrize("t", [0.5, 3.5])
+def test_a_marker_outside_the_motion_is_refused(t):
+    with pytest.raises(InputError) as e:
+        Trajectory(np.array([1.0, 2.0, 3.0]), np.zeros((3, 9)), metadata={"markers": [["tap", t]]})
+    assert e.value.field == "metadata.markers" and "'tap'" in str(e.value.message)
 
 
 @pytest.mark.parametrize("rate", [0.0, -5.0, np.nan, 1e9])

@@ -150,6 +150,10 @@ class Trajectory:
                     field="boundaries",
                 )
         _check_metadata(self.metadata)
+        for name, t in self.metadata.get("markers", ()):
+            if not times[0] <= t <= times[-1]:
+                raise InputError(f"{name!r} at {t:g} s is outside the motion ({times[0]:g} to "
+                                 f"{times[-1]:g} s)", field="metadata.markers")
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "boundaries", bounds)
@@ -189,7 +193,12 @@ class Trajectory:
         return dataclasses.replace(self, **changes)
 
     def shifted_to_zero(self) -> Trajectory:
-        """The same motion with time starting at 0 (boundaries shifted too)."""
+        """The same motion with time starting at 0 (boundaries, markers and anchors too)."""
         t0 = float(self.times[0])
         bounds = None if self.boundaries is None else tuple(b - t0 for b in self.boundaries)
-        return self.replace(times=self.times - t0, boundaries=bounds)
+        meta = dict(self.metadata)
+        if "markers" in meta:
+            meta["markers"] = [[name, t - t0] for name, t in meta["markers"]]
+        if "anchors" in meta:
+            meta["anchors"] = [[a - t0, b - t0] for a, b in meta["anchors"]]
+        return self.replace(times=self.times - t0, boundaries=bounds, metadata=meta)
