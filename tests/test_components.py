@@ -1,8 +1,6 @@
 """The components beyond the paper, each on a synthetic pair whose effect is known exactly, and
 the rule that switching them all off is the paper's method."""
 
-from dataclasses import replace
-from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -12,7 +10,7 @@ from hypothesis import strategies as st
 
 from styler.motion.trajectory import Trajectory
 from styler.robot.arm import CATEGORY_INDEX, JOINTS, load_arm
-from styler.style.amplitude import largest
+from styler.style.amplitude import deviations, largest
 from styler.style.components import (
     REGISTRY,
     gating,
@@ -141,25 +139,19 @@ def test_reach_scales_the_whole_take_excursion():
     assert np.allclose(out.positions, wide.positions, atol=1e-9)
 
 
-def straight_swing(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-    """Per category, the mean over periods of the largest distance from the period's straight
-    chord, on every frame (the paper's eq. 5, written out)."""
-    per_period = []
-    for a, b in pairwise(bounds):
-        u = ((times[a:b + 1] - times[a]) / (times[b] - times[a]))[:, None]
-        off = positions[a:b + 1] - (positions[a] * (1 - u) + positions[b] * u)
-        per_period.append([np.linalg.norm(off[:, idx], axis=1).max()
-                           for idx in CATEGORY_INDEX.values()])
-    return np.mean(per_period, axis=0)
+def swing_of(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """Per category, the mean over periods of the largest chord deviation (the amplitude
+    transform's measure, styler.style.amplitude)."""
+    return deviations(times, positions, bounds).mean(axis=0)
 
 
-def wobbly_swing() -> tuple[Trajectory, np.ndarray, np.ndarray]:
-    """The swing with a 3 Hz wobble on every joint, and its basic periods (frame indices)."""
-    motion = swing(KEYS)
+def wobbly_swing(times: list[float] = KEYS) -> tuple[Trajectory, np.ndarray, np.ndarray]:
+    """The swing (through key `times`) with a 3 Hz wobble on every joint, and its basic periods
+    (frame indices)."""
+    motion = swing(times)
     wobble = 0.02 * np.sin(2 * np.pi * 3 * motion.times)[:, None] \
         * np.random.default_rng(0).uniform(0.5, 1, 9)
-    bounds = np.searchsorted(motion.times, KEYS)
-    return motion, motion.positions + wobble, bounds
+    return motion, motion.positions + wobble, np.searchsorted(motion.times, times)
 
 
 def test_texture_reaches_the_learned_speed_where_it_can():
@@ -171,22 +163,21 @@ def test_texture_reaches_the_learned_speed_where_it_can():
         assert texture.mean_speed(motion.times, out) == pytest.approx(target, rel=0.03)
 
 
-def test_sharpening_keeps_each_groups_swing_and_smoothing_is_left_as_it_is():
-    motion, wobbly, bounds = wobbly_swing()
-    before = straight_swing(motion.times, wobbly, bounds)
-    target = texture.mean_speed(motion.times, wobbly) * 1.3
-    free, free_gain = texture.sharpen(motion.times, wobbly, target, 0.3)
-    kept, gain = texture.sharpen(motion.times, wobbly, target, 0.3, bounds)
-    assert free_gain > 1 and gain >= free_gain  # aims again at what the kept swing left
-    assert np.max(straight_swing(motion.times, free, bounds) / before) > 1.05  # overshoot
-    assert straight_swing(motion.times, kept, bounds) == pytest.approx(before, rel=0.02)
-    assert np.allclose(kept[[0, -1]], wobbly[[0, -1]])  # starts and ends where it did
-    speed = texture.mean_speed(motion.times, kept)
-    assert texture.mean_speed(motion.times, wobbly) < speed <= target * 1.03
-    slower = texture.mean_speed(motion.times, wobbly) * 0.85
-    smooth, smooth_gain = texture.sharpen(motion.times, wobbly, slower, 0.3, bounds)
+@pytest.mark.parametrize("seconds", [3.2, 24.0])  # 321 frames; 2401, searched on every 9th
+def test_sharpening_keeps_each_groups_swing_and_smoothing_is_left_as_it_is(seconds):
+    motion, wobbly, bounds = wobbly_swing([k * seconds / KEYS[-1] for k in KEYS])
+    before = swing_of(motion.times, wobbly, bounds)
+    speed = texture.mean_speed(motion.times, wobbly)
+    free, free_gain = texture.sharpen(motion.times, wobbly, 1.3 * speed, 0.3)
+    kept, gain = texture.sharpen(motion.times, wobbly, 1.3 * speed, 0.3, bounds)
+    assert gain == free_gain > 1
+    assert np.max(swing_of(motion.times, free, bounds) / before) > 1.02  # the overshoot
+    assert swing_of(motion.times, kept, bounds) == pytest.approx(before, rel=1e-9)
+    assert np.allclose(kept[[0, -1]], wobbly[[0, -1]], rtol=0, atol=1e-12)  # ends kept
+    assert speed < texture.mean_speed(motion.times, kept) < texture.mean_speed(motion.times, free)
+    smooth, smooth_gain = texture.sharpen(motion.times, wobbly, 0.85 * speed, 0.3, bounds)
     assert smooth_gain < 1
-    assert np.array_equal(smooth, texture.sharpen(motion.times, wobbly, slower, 0.3)[0])
+    assert np.array_equal(smooth, texture.sharpen(motion.times, wobbly, 0.85 * speed, 0.3)[0])
 
 
 def test_styling_with_texture_keeps_the_swing_of_a_sharpened_gesture():
@@ -198,28 +189,30 @@ def test_styling_with_texture_keeps_the_swing_of_a_sharpened_gesture():
     out = only("texture", neutral, t, parts=())
     assert texture.mean_speed(out.times, out.positions) > 1.1 * texture.mean_speed(
         neutral.times, wobbly)
-    assert straight_swing(out.times, out.positions, bounds) == pytest.approx(
-        straight_swing(neutral.times, wobbly, bounds), rel=0.02)
+    assert swing_of(out.times, out.positions, bounds) == pytest.approx(
+        swing_of(neutral.times, wobbly, bounds), rel=1e-9)
 
 
-@settings(max_examples=50, deadline=None)
-@given(st.floats(0.1, 2.0), st.floats(0.2, 3.0), st.floats(0.0, 1.0))
-def test_between_inverts_a_speed_linear_in_log_gain(offset, slope, where):
-    gains = np.concatenate((texture.COARSE_GAINS, texture.fine_gains(5)))
-    speeds = offset + slope * np.log(gains)
-    aim = float(np.interp(where, [0, 1], [speeds.min(), speeds.max()]))
-    assert np.log(texture.between(gains, speeds, aim)) == pytest.approx(
-        (aim - offset) / slope, abs=1e-9)
-
-
-def test_frame_bounds_are_the_first_frames_reading_each_boundary():
+def test_frame_bounds_are_the_first_frames_reading_each_boundary(monkeypatch):
+    """On the input's own frames, its periods; re-timed and resampled, the styled motion's own
+    period boundaries (which style maps in time, not in frames)."""
     motion = swing(KEYS)
     bounds = np.searchsorted(motion.times, KEYS)
     at = Styling(motion, bounds, np.zeros(len(motion)), 0.3, load_arm(), motion.times)
-    assert np.array_equal(at.frame_bounds(), bounds)  # the input's own frames
-    source = np.linspace(motion.times[0], motion.times[-1], 2 * len(motion) - 1)  # twice the rate
-    stretched = replace(at, times=source, source=source)
-    assert np.array_equal(stretched.frame_bounds(), 2 * bounds)
+    assert np.array_equal(at.frame_bounds(), bounds)
+    seen = []
+    real = texture.Texture.apply
+
+    def apply(self, value, terms, at):
+        seen.append(at.frame_bounds())
+        return real(self, value, terms, at)
+
+    monkeypatch.setattr(texture.Texture, "apply", apply)
+    slow = learn(motion, swing([1.6 * k for k in KEYS]), name="slow")
+    out = style(motion, slow, rate=77.0)
+    inner = np.searchsorted(out.times, out.boundaries)  # the first frame at or after each
+    assert np.array_equal(seen[-1], np.concatenate(([0], inner, [len(out) - 1])))
+    assert out.duration > 1.3 * motion.duration  # re-timed, not only resampled
 
 
 @settings(max_examples=30, deadline=None)

@@ -44,13 +44,16 @@ MEMBERS = np.array([[j in idx for idx in CATEGORY_INDEX.values()]
 """(joints, categories): 1 where the joint is in the category (sums squares per category)."""
 
 
-def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-    """Per frame, the chord of its basic period through the period endpoints (see above)."""
+def chords(times: np.ndarray, positions: np.ndarray, bounds: np.ndarray,
+           basis: sparse.csr_matrix | None = None) -> np.ndarray:
+    """Per frame, the chord of its basic period through the period endpoints (see above);
+    `basis`, if given, is `hermite_basis(times[bounds], times)` (the chord depends on the
+    positions at the bounds only: kept, it serves any positions on the same frames)."""
     if len(bounds) == 2:
         t = (times - times[0]) / (times[-1] - times[0])
         return positions[0] * (1 - t)[:, None] + positions[-1] * t[:, None]
     knots, values = times[bounds], positions[bounds]
-    return hermite(knots, values, pchip_slopes(knots, values), times)
+    return hermite(knots, values, pchip_slopes(knots, values), times, basis)
 
 
 def pchip_slopes(knots: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -9,14 +9,15 @@ detail's straight line from its first to its last value counts as motion, not de
 motion starts and ends exactly where it did.
 
 Sharpening also swings farther: the detail's overshoot adds to every period's chord deviation,
-which is the amplitude transform's to set. So after G > 1 each joint group's deviation from
-its periods' straight chords is scaled back to its swing before (`Swing`), and G aims once more
-at the speed that left. On the leave-one-content-out experiment this took the pooled amplitude
-error from 0.80 to 0.77 (the paper's 0.75), and from 0.89 to 0.86 on actions not learned from
-(the paper's 0.87), for mean joint speed 0.77 to 0.79 and 0.916 to 0.922. Smoothing (G < 1)
-is left as it is: keeping its swing too moved the knock's contacts off the elbow's turning
-points (up to 48 ms, against 13), for nested scores no better overall (0.918 and 0.867, one
-pair and pooled, against 0.915 and 0.870).
+which is the amplitude transform's to set. So after G > 1 each joint group's deviation from its
+period chords (the amplitude transform's own, styler.style.amplitude) is scaled back to the
+swing it had (`Swing`); the speed that costs is left (aiming G again at it won 0.003 of mean
+joint speed and needed more slow-downs in docs/library.md). On the leave-one-content-out
+experiment this took the pooled amplitude error from 0.80 to 0.77 (the paper's 0.75), and from
+0.89 to 0.85 on actions not learned from (the paper's 0.87), for mean joint speed 0.77 to 0.79
+and 0.916 to 0.922. Smoothing (G < 1) is left as it is: keeping its swing too moved the knock's
+contacts off the elbow's turning points (up to 33 ms, against 13), for nested scores that are a
+draw (0.918 and 0.866, one pair and pooled, against 0.916 and 0.870).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 from scipy import fft
 from scipy.ndimage import gaussian_filter1d
 
-from styler.style.amplitude import MEMBERS, MIN_AMPLITUDE, largest
+from styler.style.amplitude import MEMBERS, MIN_AMPLITUDE, chords, hermite_basis, largest
 from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
 from styler.style.pooling import Shrinkage, log_pool
 from styler.style.speed import TEMPO_CAP
@@ -119,8 +120,8 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float, sigma: floa
             bounds: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Positions whose mean joint speed is as close to `target` (rad/s) as a detail gain allows,
     and that gain; `sigma` (s) is the low-pass width separating detail from the motion. With
-    `bounds` (basic periods, as frame indices), a sharpened motion (gain above 1) keeps each
-    joint group's swing (`Swing`), and the gain aims once more at what that left of the target."""
+    `bounds` (basic periods, as frame indices), a sharpened motion (gain above 1) then gets
+    each joint group's swing back (`Swing`), slower by what the swing gave."""
     if sigma <= 0 or len(times) < 5:
         return positions, 1.0
     positions = np.asarray(positions, dtype=float)
@@ -157,89 +158,40 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float, sigma: floa
     gains = fine_gains(closest(COARSE_GAINS, coarse, target))
     fine = speeds(gains)
     gain = float(gains[closest(gains, fine, target)])
-    if bounds is None or len(bounds) < 2 or gain <= 1.0:  # smoothing, or as it was
-        detail *= gain
-        detail += low
-        return detail, gain
-    swing = Swing(times, bounds, idx)
-    before = swing.of(positions[swing.rows])
-    v_at = v_low.reshape(len(idx), -1), v_detail.reshape(len(idx), -1)
-    ratio = swing.ratio(before, low[swing.rows] + gain * detail[swing.rows])
-    v_chord = swing.chord_velocity(low[bounds] + gain * detail[bounds])
-    got = float(np.abs(v_chord + ratio * (v_at[0] + gain * v_at[1] - v_chord)).mean())
-    if got > 0:  # aim again, between the gains already tried
-        gain = between(np.concatenate((COARSE_GAINS, gains)), np.concatenate((coarse, fine)),
-                       target * target / got)
     detail *= gain
     detail += low
-    return swing.scaled(detail, swing.ratio(before, detail[swing.rows])), gain
-
-
-def between(gains: np.ndarray, speeds: np.ndarray, aim: float) -> float:
-    """The gain whose speed is `aim`, interpolated (in log gain) between the tried gain closest
-    to it and a neighbour on the aim's other side; that closest gain if none is."""
-    gains, first = np.unique(gains, return_index=True)  # in order, each gain once
-    gains, speeds = np.log(gains), speeds[first]
-    i = int(np.argmin(np.abs(speeds - aim)))
-    for j in (i - 1, i + 1):
-        if 0 <= j < len(gains) and (speeds[j] - aim) * (speeds[i] - aim) < 0:
-            t = (aim - speeds[i]) / (speeds[j] - speeds[i])
-            return float(np.exp(gains[i] + t * (gains[j] - gains[i])))
-    return float(np.exp(gains[i]))
+    if bounds is None or gain <= 1.0:  # smoothing (or as it was): its swing as it comes
+        return detail, gain
+    bounds = np.unique(np.concatenate(([0], np.clip(bounds, 0, len(times) - 1),
+                                       [len(times) - 1])))  # the ends are period ends
+    swing = Swing(times, bounds)
+    return swing.kept(swing.of(positions), detail), gain
 
 
 class Swing:
-    """How far each joint group swings: per category, the mean over basic periods of the
-    largest distance from the period's straight chord (the paper's measure, eq. 5), read on the
-    sampled frames `idx` and the period ends (`rows`: fast, the same frames for every gain).
-    A straight chord is linear in the period's end poses, and its velocity is their slope."""
+    """How far each joint group swings, as the amplitude transform measures and scales it
+    (styler.style.amplitude): per category, the mean over basic periods of the largest distance
+    from the period's chord. The chords' weights on the frames are computed once."""
 
-    def __init__(self, times: np.ndarray, bounds: np.ndarray, idx: np.ndarray) -> None:
-        mask = np.zeros(len(times), dtype=bool)
-        mask[idx] = mask[bounds] = True
-        self.rows = np.flatnonzero(mask)
-        self.bounds = bounds
-        self.starts = np.searchsorted(self.rows, bounds[:-1])  # each period's first row
-        self.ends = np.searchsorted(self.rows, bounds)  # the period ends' rows
-        period = np.minimum(np.searchsorted(bounds, np.arange(len(times)), side="right") - 1,
-                            len(bounds) - 2)  # of every frame, the last one in the last period
-        start, end = times[bounds[period]], times[bounds[period + 1]]
-        u = ((times - start) / (end - start))[:, None]
-        self.weights = period, 1 - u, u  # every frame's chord from its period's two ends
-        self.on_rows = tuple(w[self.rows] for w in self.weights)
-        self.span, self.of_idx = np.diff(times[bounds])[:, None], period[idx]
+    def __init__(self, times: np.ndarray, bounds: np.ndarray) -> None:
+        self.times, self.bounds = times, bounds
+        self.basis = hermite_basis(times[bounds], times) if len(bounds) > 2 else None
 
-    @staticmethod
-    def chord(ends: np.ndarray, weights: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray:
-        """The straight chords through the period ends `ends` (bounds, joints), on the frames
-        of `weights` (`Swing.weights`, or `.on_rows`)."""
-        period, w_start, w_end = weights
-        out = ends[period] * w_start
-        out += ends[period + 1] * w_end
-        return out
+    def of(self, positions: np.ndarray, chord: np.ndarray | None = None) -> np.ndarray:
+        """The swing per category (len(CATEGORIES),), rad; `chord`: the chords of
+        `positions`, if known."""
+        if chord is None:
+            chord = chords(self.times, positions, self.bounds, self.basis)
+        return largest(positions - chord, self.bounds[:-1]).mean(axis=0)
 
-    def of(self, positions: np.ndarray) -> np.ndarray:
-        """The swing per category (len(CATEGORIES),), rad, of `positions` on `rows`."""
-        off = positions - self.chord(positions[self.ends], self.on_rows)
-        return largest(off, self.starts).sum(axis=0) / len(self.starts)
-
-    def ratio(self, swing: np.ndarray, positions: np.ndarray) -> np.ndarray:
-        """Per joint (9,), the scale of the deviation from the chords that gives `positions`
-        (on `rows`) the swing `swing` again (1 for a still category)."""
-        now = self.of(positions)
+    def kept(self, swing: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """`positions` (changed in place) with each category's deviation from its chords scaled
+        to swing `swing` again (a still category as it is)."""
+        chord = chords(self.times, positions, self.bounds, self.basis)
+        now = self.of(positions, chord)
         moving = (now > MIN_AMPLITUDE) & (swing > MIN_AMPLITUDE)
-        return MEMBERS @ np.where(moving, swing / np.where(moving, now, 1.0), 1.0)
-
-    def chord_velocity(self, ends: np.ndarray) -> np.ndarray:
-        """The chords' velocity at the sampled frames, given the period ends (bounds, joints)."""
-        return (np.diff(ends, axis=0) / self.span)[self.of_idx]
-
-    def scaled(self, positions: np.ndarray, ratio: np.ndarray) -> np.ndarray:
-        """`positions` (every frame; changed in place) with their deviation from the chords
-        scaled by `ratio` per joint."""
-        chord = self.chord(positions[self.bounds], self.weights)
         positions -= chord
-        positions *= ratio
+        positions *= MEMBERS @ np.where(moving, swing / np.where(moving, now, 1.0), 1.0)
         positions += chord
         return positions
 
