@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # this checkout's styler
 from styler.motion.trajectory import Trajectory
 from styler.physics.check import (
     CheckLimits,
