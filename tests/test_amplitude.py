@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
-from styler.style.amplitude import blend_ratios, chords, deviations, ratios, scale
+from styler.style.amplitude import Swing, blend_ratios, chords, deviations, ratios, scale
 
 N = 60
 positions = arrays(np.float64, (N, 9), elements=st.floats(-1.0, 1.0))
@@ -38,6 +38,20 @@ def test_deviation_scales_by_the_ratio(q, bounds, r):
     d1 = deviations(TIMES, scale(TIMES, q, bounds, r), bounds)
     expected = d0 * np.array([r[c] for c in CATEGORIES])
     assert np.allclose(d1, expected, atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(positions, bounds_st, ratio_st)
+def test_a_capped_swing_is_the_one_before_where_it_grew_and_untouched_elsewhere(q, bounds, r):
+    after = scale(TIMES, q, bounds, r)  # each category swings r times as far
+    capped = Swing(TIMES, bounds).capped(q, after.copy())
+    was = deviations(TIMES, q, bounds).mean(axis=0)
+    now = deviations(TIMES, capped, bounds).mean(axis=0)
+    for k, (c, idx) in enumerate(CATEGORY_INDEX.items()):
+        if r[c] > 1 and was[k] > 1e-3:  # it grew: back to the swing before
+            assert np.isclose(now[k], was[k], rtol=1e-9), c
+        elif r[c] <= 1:  # as scaled
+            assert np.allclose(capped[:, idx], after[:, idx], rtol=0, atol=1e-12), c
 
 
 def test_chord_passes_the_endpoints_monotone_and_starts_and_ends_at_rest():

@@ -146,3 +146,37 @@ def scale(
     for c, idx in CATEGORY_INDEX.items():
         gain[idx] = category_ratio.get(c, 1.0)
     return np.clip(chord + (positions - chord) * gain, -np.pi, np.pi)
+
+
+class Swing:
+    """How far each joint group swings, as the amplitude transform measures it: per category,
+    the mean over basic periods of the largest distance from the period's chord (`deviations`),
+    on fixed frames and periods (`bounds`, frame indices; the first and last frame are added).
+    The chords' weights on the frames are computed once."""
+
+    def __init__(self, times: np.ndarray, bounds: np.ndarray) -> None:
+        self.times = times
+        self.bounds = np.unique(np.concatenate(([0], np.clip(bounds, 0, len(times) - 1),
+                                                [len(times) - 1])))
+        self.basis = (hermite_basis(times[self.bounds], times) if len(self.bounds) > 2
+                      else None)
+
+    def of(self, positions: np.ndarray, chord: np.ndarray | None = None) -> np.ndarray:
+        """The swing per category (len(CATEGORIES),), rad; `chord`: the chords of
+        `positions`, if known."""
+        if chord is None:
+            chord = chords(self.times, positions, self.bounds, self.basis)
+        return largest(positions - chord, self.bounds[:-1]).mean(axis=0)
+
+    def capped(self, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+        """`after` (changed in place) with the deviation from its chords of each category that
+        now swings farther than in `before` scaled back to that swing (the others as they are):
+        what shapes a motion's detail must not make it swing farther."""
+        was, chord = self.of(before), chords(self.times, after, self.bounds, self.basis)
+        now = self.of(after, chord)
+        ratio = np.where(now > np.maximum(was, MIN_AMPLITUDE), was / np.maximum(now, 1e-300), 1.0)
+        after -= chord
+        after *= MEMBERS @ ratio
+        after += chord
+        return after
+

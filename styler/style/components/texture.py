@@ -11,13 +11,14 @@ motion starts and ends exactly where it did.
 Sharpening also swings farther: the detail's overshoot adds to every period's chord deviation,
 which is the amplitude transform's to set. So after G > 1 each joint group's deviation from its
 period chords (the amplitude transform's own, styler.style.amplitude) is scaled back to the
-swing it had (`Swing`); the speed that costs is left (aiming G again at it won 0.003 of mean
-joint speed and needed more slow-downs in docs/library.md). On the leave-one-content-out
-experiment this took the pooled amplitude error from 0.80 to 0.77 (the paper's 0.75), and from
-0.89 to 0.85 on actions not learned from (the paper's 0.87), for mean joint speed 0.77 to 0.79
-and 0.916 to 0.922. Smoothing (G < 1) is left as it is: keeping its swing too moved the knock's
-contacts off the elbow's turning points (up to 33 ms, against 13), for nested scores that are a
-draw (0.918 and 0.866, one pair and pooled, against 0.916 and 0.870).
+swing it had (`Swing.capped`); the speed that costs is left (aiming G again at it won 0.003 of
+mean joint speed and needed more slow-downs in docs/library.md). Smoothing never swings
+farther. On the leave-one-content-out experiment this took the pooled amplitude error from
+0.80 to 0.77 (the paper's 0.75), and from 0.89 to 0.85 on actions not learned from (the
+paper's 0.87), for mean joint speed 0.77 to 0.79 and 0.916 to 0.922. Scaling a smoothed motion's
+swing back *up* as well moved the knock's contacts off the elbow's turning points (up to 33 ms,
+against 13), for nested scores that are a draw (0.918 and 0.866, one pair and pooled, against
+0.916 and 0.870).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 from scipy import fft
 from scipy.ndimage import gaussian_filter1d
 
-from styler.style.amplitude import MEMBERS, MIN_AMPLITUDE, chords, hermite_basis, largest
+from styler.style.amplitude import Swing
 from styler.style.components.base import Component, Pair, Stage, Styling, Term, product, read_ratio
 from styler.style.pooling import Shrinkage, log_pool
 from styler.style.speed import TEMPO_CAP
@@ -120,8 +121,8 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float, sigma: floa
             bounds: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Positions whose mean joint speed is as close to `target` (rad/s) as a detail gain allows,
     and that gain; `sigma` (s) is the low-pass width separating detail from the motion. With
-    `bounds` (basic periods, as frame indices), a sharpened motion (gain above 1) then gets
-    each joint group's swing back (`Swing`), slower by what the swing gave."""
+    `bounds` (basic periods, as frame indices), a sharpened motion (gain above 1) swings no
+    farther than it did (`Swing.capped`), slower by what the swing gave."""
     if sigma <= 0 or len(times) < 5:
         return positions, 1.0
     positions = np.asarray(positions, dtype=float)
@@ -160,40 +161,9 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float, sigma: floa
     gain = float(gains[closest(gains, fine, target)])
     detail *= gain
     detail += low
-    if bounds is None or gain <= 1.0:  # smoothing (or as it was): its swing as it comes
+    if bounds is None or gain <= 1.0:  # smoothing (or as it was) swings no farther
         return detail, gain
-    bounds = np.unique(np.concatenate(([0], np.clip(bounds, 0, len(times) - 1),
-                                       [len(times) - 1])))  # the ends are period ends
-    swing = Swing(times, bounds)
-    return swing.kept(swing.of(positions), detail), gain
-
-
-class Swing:
-    """How far each joint group swings, as the amplitude transform measures and scales it
-    (styler.style.amplitude): per category, the mean over basic periods of the largest distance
-    from the period's chord. The chords' weights on the frames are computed once."""
-
-    def __init__(self, times: np.ndarray, bounds: np.ndarray) -> None:
-        self.times, self.bounds = times, bounds
-        self.basis = hermite_basis(times[bounds], times) if len(bounds) > 2 else None
-
-    def of(self, positions: np.ndarray, chord: np.ndarray | None = None) -> np.ndarray:
-        """The swing per category (len(CATEGORIES),), rad; `chord`: the chords of
-        `positions`, if known."""
-        if chord is None:
-            chord = chords(self.times, positions, self.bounds, self.basis)
-        return largest(positions - chord, self.bounds[:-1]).mean(axis=0)
-
-    def kept(self, swing: np.ndarray, positions: np.ndarray) -> np.ndarray:
-        """`positions` (changed in place) with each category's deviation from its chords scaled
-        to swing `swing` again (a still category as it is)."""
-        chord = chords(self.times, positions, self.bounds, self.basis)
-        now = self.of(positions, chord)
-        moving = (now > MIN_AMPLITUDE) & (swing > MIN_AMPLITUDE)
-        positions -= chord
-        positions *= MEMBERS @ np.where(moving, swing / np.where(moving, now, 1.0), 1.0)
-        positions += chord
-        return positions
+    return Swing(times, bounds).capped(positions, detail), gain
 
 
 @dataclass(frozen=True)
