@@ -6,7 +6,7 @@ at most 2 ms (median, 5,000x real time), learning from ten pairs in at most 2 s.
 library's case, a gesture styled again (with another emotion or intensity): its analysis (wrist
 path, periods) is kept; "cold" clears it first. The synthetic emotion only slows the gesture,
 so the shipped emotions are timed too (a sharpened motion, such as youthful's, costs more: it
-keeps its swing). The machine's load average is printed: on a shared machine the figures are
+is capped to its swing). The machine's load average is printed: on a shared machine the figures are
 upper bounds.
 """
 
@@ -106,7 +106,7 @@ def main() -> None:
     print(f"  apply, median cold:         {t_cold * 1e3:8.2f} ms")
     print(f"  apply a shipped emotion:    {np.median(list(shipped.values())) * 1e3:8.2f} ms  "
           f"(median over the {len(shipped)}; slowest {slowest}, "
-          f"{shipped[slowest] * 1e3:.2f} ms: a sharpened motion keeps its swing)")
+          f"{shipped[slowest] * 1e3:.2f} ms: a sharpened motion is capped to its swing)")
     print(f"  frames styled per second:   {fps:10.0f}")
     print(f"  faster than real time:      {g.duration / t_warm:10.0f}x  (aim >= 5000x)")
     if args.data:
