@@ -6,8 +6,8 @@ at most 2 ms (median, 5,000x real time), learning from ten pairs in at most 2 s.
 library's case, a gesture styled again (with another emotion or intensity): its analysis (wrist
 path, periods) is kept; "cold" clears it first. The synthetic emotion only slows the gesture,
 so the shipped emotions are timed too (a sharpened motion, such as youthful's, costs more: it
-is capped to its swing). The machine's load average is printed: on a shared machine the figures are
-upper bounds.
+is capped to its swing). The machine's load average is printed: on a shared machine the
+figures are upper bounds.
 """
 
 from __future__ import annotations
