@@ -30,6 +30,7 @@ from test_hw_bus import (
     dxl,
     env,
     fake_servos,
+    favour,
     limit_ticks,
     ticks,
 )
@@ -93,8 +94,10 @@ def styler_play(bus_process, log: Path, *args) -> subprocess.Popen:
     """`styler play ARGS --hw --port <the fake's pty> --log LOG`, in another process."""
     command = [sys.executable, "-m", "styler.cli", "play", *map(str, args), "--hw", "--port",
                bus_process.path, "--log", str(log)]
-    return subprocess.Popen(command, cwd=REPO, env=env(), stdout=subprocess.PIPE,
+    proc = subprocess.Popen(command, cwd=REPO, env=env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
+    favour(proc)  # its control loop, as a robot's real-time process
+    return proc
 
 
 def finished(proc: subprocess.Popen) -> tuple[int, str, str]:

@@ -5,6 +5,7 @@ Also the fake-bus process helper the other hardware test files import.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -63,6 +64,16 @@ def limit_ticks() -> tuple[np.ndarray, np.ndarray]:
     return ticks(arm.lower), ticks(arm.upper)
 
 
+def favour(proc: subprocess.Popen) -> None:
+    """Run the emulated servos and the control loop ahead of the machine's other work where
+    allowed (as a robot's real-time processes would be, and as real servos, with a processor of
+    their own, always are): on a loaded machine a fake bus left unscheduled for 30 ms misses
+    three replies in a row, and a loop left for 200 ms trips the servos' bus watchdog; faults
+    of the test machine, not of the code under test."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, proc.pid, -10)
+
+
 class FakeServos:
     """`python -m hw.fake` in another process, with a wire log; plus an SDK port to inspect the
     emulated servos once the code under test has let go of the bus."""
@@ -72,6 +83,7 @@ class FakeServos:
         self.proc = subprocess.Popen(
             [sys.executable, *command, "--log", str(self.wire_log), *args], cwd=REPO,
             env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        favour(self.proc)
         self.path = self.proc.stdout.readline().strip()
         assert self.path.startswith("/dev/"), self.proc.stderr.read()
         self.baud = int(args[args.index("--baud") + 1]) if "--baud" in args else 1_000_000

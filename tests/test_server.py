@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -39,6 +38,7 @@ from test_hw_bus import (
     dxl,
     env,
     fake_servos,
+    favour,
     limit_ticks,
 )
 from test_hw_stream import ELBOW, IDS, assert_still, there_and_back
@@ -285,19 +285,9 @@ def assert_in_ranges(goals: np.ndarray) -> None:
     assert len(goals) and (goals >= lo).all() and (goals <= hi).all()
 
 
-def favour(proc: subprocess.Popen) -> None:
-    """Run the emulated servos and the control loop ahead of the machine's other work where
-    allowed (as a robot's real-time processes would be): on a loaded machine a fake bus left
-    unscheduled for 30 ms misses three replies in a row, and a loop left for 200 ms trips the
-    servos' bus watchdog; faults of the test machine, not of the code under test."""
-    with contextlib.suppress(OSError):
-        os.setpriority(os.PRIO_PROCESS, proc.pid, -10)
-
-
 def rested(bus: FakeServos) -> FakeServos:
     """The fake arm once it has come to rest unpowered: the chest on its back stop. The test's
     own port is closed again, so that only the server talks on the bus."""
-    favour(bus.proc)
     lo, _ = limit_ticks()
     wait_until(lambda: (bus.read(1, PRESENT, 4) or 1 << 20) <= lo[0],
                "the chest on its back stop")
