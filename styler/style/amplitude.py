@@ -29,7 +29,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy import sparse
 
-from styler.robot.arm import CATEGORIES, CATEGORY_INDEX
+from styler.robot.arm import CATEGORIES, CATEGORY_INDEX, JOINTS
 
 MIN_AMPLITUDE = 1e-3
 """Chord deviation (rad) below which a category counts as still: its ratio is 1."""
@@ -39,8 +39,8 @@ RATIO_CAP = 4.0
 still neutral take than about the emotion."""
 
 
-MEMBERS = np.array([[j in idx for idx in CATEGORY_INDEX.values()]
-                    for j in range(sum(len(idx) for idx in CATEGORY_INDEX.values()))], dtype=float)
+MEMBERS = np.array([[j in idx for idx in CATEGORY_INDEX.values()] for j in range(len(JOINTS))],
+                   dtype=float)
 """(joints, categories): 1 where the joint is in the category (sums squares per category)."""
 
 
@@ -107,7 +107,6 @@ def largest(off: np.ndarray, starts: np.ndarray) -> np.ndarray:
     """Per (period, category), the largest norm of the offsets `off` (frames, joints) over the
     category's joints, the periods beginning at rows `starts` (strictly increasing)."""
     return np.maximum.reduceat(np.sqrt((off * off) @ MEMBERS), starts, axis=0)
-
 
 
 def ratios(d_neutral: Mapping[str, float], d_emotional: Mapping[str, float]) -> dict[str, float]:
@@ -179,4 +178,3 @@ class Swing:
         after *= MEMBERS @ ratio
         after += chord
         return after
-

@@ -146,19 +146,15 @@ def sharpen(times: np.ndarray, positions: np.ndarray, target: float, sigma: floa
 
     buffer = np.empty((COARSE, len(v_detail)))  # one for both searches (a large allocation)
 
-    def speeds(gains: np.ndarray) -> np.ndarray:
-        out = np.multiply.outer(gains, v_detail, out=buffer)
-        out += v_low
-        return np.abs(out, out=out).mean(axis=1)
-
-    def closest(gains: np.ndarray, speed: np.ndarray, aim: float) -> int:
-        miss = np.abs(speed - aim) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
+    def best(gains: np.ndarray) -> int:
+        speeds = np.multiply.outer(gains, v_detail, out=buffer)
+        speeds += v_low
+        speeds = np.abs(speeds, out=speeds).mean(axis=1)
+        miss = np.abs(speeds - target) + 1e-9 * np.abs(np.log(gains))  # ties: the gentler
         return int(np.argmin(miss))
 
-    coarse = speeds(COARSE_GAINS)
-    gains = fine_gains(closest(COARSE_GAINS, coarse, target))
-    fine = speeds(gains)
-    gain = float(gains[closest(gains, fine, target)])
+    gains = fine_gains(best(COARSE_GAINS))
+    gain = float(gains[best(gains)])
     detail *= gain
     detail += low
     if bounds is None or gain <= 1.0:  # smoothing (or as it was) swings no farther
