@@ -740,6 +740,24 @@ def test_a_cut_in_on_its_way_in_waits_in_the_queue_and_makes_if_idle_busy(quiet)
     assert point.wait(WAIT) == "done"
 
 
+def test_a_cut_in_cancelled_on_its_way_in_is_not_waiting_but_the_arm_is_busy(quiet):
+    """Cancelled between its commit and its start, a cut-in stops as it starts: the state no
+    longer lists it as waiting, yet an if_idle request is refused (the arm moves for it)."""
+    events = quiet.subscribe()
+    wave = quiet.perform("wave")
+    next_event(events, "started", wave.id)
+    with quiet._lock:  # the cut-in cannot start while we look
+        point = quiet.perform("point", when="now")
+        assert point.entry is not None and point.state == "queued"  # committed, not begun
+        quiet.cancel(point)
+        assert point._stop_on_start  # on its way in: it stops as it starts
+        state = quiet.state()
+        bow = quiet.perform("bow", when="if_idle")
+    assert state["queue"] == [] and state["playing"] is None
+    assert bow.state == "refused" and bow.refusal == "busy"
+    assert point.wait(WAIT) == "cancelled"
+
+
 def _mood_event(events: queue.SimpleQueue, pid: str) -> dict:
     """The next `mood` event of performance `pid` (it must not end first)."""
     while True:

@@ -331,7 +331,8 @@ class Performer:
         with self._lock:
             if not self._accept(handle, prepared):
                 return handle
-            if when == "if_idle" and (self._playing is not None or self._waiting()):
+            if when == "if_idle" and (self._playing is not None or self._waiting()
+                                      or self._on_its_way()):  # the arm moves for it
                 self._refuse(handle, "busy", "something is playing (when=if_idle)")
                 return handle
             self._performances[handle.id] = handle
@@ -480,13 +481,19 @@ class Performer:
                 "t": self.now,
             }
 
+    def _on_its_way(self) -> list[Performance]:
+        """Committed to the plan but not started, in order (lock held): a cut-in on its way
+        in, or one cancelled on its way (it stops as it starts)."""
+        return list(dict.fromkeys(s.performance for s in self._plan if s.performance is not None
+                                  and s.performance.state == "queued"
+                                  and s.performance is not self._playing))
+
     def _waiting(self) -> list[Performance]:
-        """What waits to play, in order (lock held): committed to the plan but not started
-        (a cut-in on its way in), then queued; a gesture being re-styled plays."""
-        committed = [s.performance for s in self._plan if s.performance is not None
-                     and s.performance.state == "queued" and s.performance is not self._playing]
-        return [*dict.fromkeys(committed), *(p for p in self._pending
-                                             if p.reason != "restyled" and p not in committed)]
+        """What waits to play, in order (lock held): on its way in (not cancelled), then
+        queued; a gesture being re-styled plays."""
+        committed = self._on_its_way()
+        return [*(p for p in committed if not p._stop_on_start),
+                *(p for p in self._pending if p.reason != "restyled" and p not in committed)]
 
     def _ended_state(self) -> dict[str, Any]:
         """What ended the performer ("stopped_by": "estop", "fault" or None), the state it left
