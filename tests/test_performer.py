@@ -724,38 +724,26 @@ def test_a_restyle_spliced_far_ahead_does_not_go_back(monkeypatch):
         assert passed == [m["t"] for m in knock.markers]
 
 
-def test_a_cut_in_on_its_way_in_waits_in_the_queue_and_makes_if_idle_busy(quiet):
-    """Between a cut-in's commit and its start the arm moves for it: the state lists it as
-    waiting, and an if_idle request is refused as busy (nothing is idle)."""
+@pytest.mark.parametrize("cancelled", [False, True])
+def test_a_cut_in_on_its_way_in_makes_if_idle_busy_and_waits_unless_cancelled(quiet,
+                                                                                 cancelled):
+    """Between a cut-in's commit and its start the arm moves for it: an if_idle request is
+    refused as busy, and the state lists the cut-in as waiting, unless it was cancelled
+    meanwhile (it then stops as it starts)."""
     events = quiet.subscribe()
     wave = quiet.perform("wave")
     next_event(events, "started", wave.id)
     with quiet._lock:  # the cut-in cannot start while we look
         point = quiet.perform("point", when="now")
         assert point.entry is not None and point.state == "queued"  # committed, not begun
+        if cancelled:
+            quiet.cancel(point)
+            assert point._stop_on_start  # on its way in: it stops as it starts
         state = quiet.state()
         bow = quiet.perform("bow", when="if_idle")
-    assert state["queue"] == [point.id] and wave.state == "cancelled"
+    assert state["queue"] == ([] if cancelled else [point.id]) and wave.state == "cancelled"
     assert bow.state == "refused" and bow.refusal == "busy"
-    assert point.wait(WAIT) == "done"
-
-
-def test_a_cut_in_cancelled_on_its_way_in_is_not_waiting_but_the_arm_is_busy(quiet):
-    """Cancelled between its commit and its start, a cut-in stops as it starts: the state no
-    longer lists it as waiting, yet an if_idle request is refused (the arm moves for it)."""
-    events = quiet.subscribe()
-    wave = quiet.perform("wave")
-    next_event(events, "started", wave.id)
-    with quiet._lock:  # the cut-in cannot start while we look
-        point = quiet.perform("point", when="now")
-        assert point.entry is not None and point.state == "queued"  # committed, not begun
-        quiet.cancel(point)
-        assert point._stop_on_start  # on its way in: it stops as it starts
-        state = quiet.state()
-        bow = quiet.perform("bow", when="if_idle")
-    assert state["queue"] == [] and state["playing"] is None
-    assert bow.state == "refused" and bow.refusal == "busy"
-    assert point.wait(WAIT) == "cancelled"
+    assert point.wait(WAIT) == ("cancelled" if cancelled else "done")
 
 
 def _mood_event(events: queue.SimpleQueue, pid: str) -> dict:
