@@ -155,6 +155,16 @@ def _not_an_input(path: str | None, inputs: Iterable[str], option: str = "-o") -
                              source=option, field=str(path))
 
 
+def _blend_names(spec: str) -> list[str]:
+    """The emotion names or transform files an emotion or blend spec names, as parse_blend
+    reads it."""
+    from styler.style.transform import parse_blend
+
+    names: list[str] = []
+    parse_blend(spec, lambda name: names.append(name))  # resolves nothing: the names only
+    return names
+
+
 def _positive(value: float | None, option: str, unit: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise InputError(f"must be a positive number of {unit}, got {value:g}", source=option)
@@ -304,8 +314,7 @@ def cmd_apply(args: argparse.Namespace) -> int:
     from styler.motion.trajectory import check_rate
 
     _output(args.output, "-o", TRAJECTORY_FILES)
-    _not_an_input(args.output, [args.gesture, *(term.rpartition("@")[0] or term
-                                                for term in args.emotion.split("+"))])
+    _not_an_input(args.output, [args.gesture, *_blend_names(args.emotion)])
     _positive(args.rate, "--rate", "Hz")
     if args.rate is not None:
         check_rate(args.rate)

@@ -92,9 +92,10 @@ def _boundaries(values: Any) -> tuple[float, ...]:
     return tuple(sorted(bounds))
 
 
-def _check_metadata(metadata: Any) -> None:
-    """Refuse metadata styling would trip on later: not an object, or `markers` / `anchors`
-    that are not lists of [name, t] / [start, end] (seconds), naming the bad field."""
+def _check_metadata(metadata: Any, start: float, end: float) -> None:
+    """Refuse metadata styling would trip on later: not an object, `markers` / `anchors` that
+    are not lists of [name, t] / [start, end] (seconds), or a marker outside the motion's time
+    span [start, end], naming the bad field."""
     if not isinstance(metadata, Mapping):
         raise InputError("must be an object", field="metadata")
     markers, anchored = metadata.get("markers", ()), metadata.get("anchors", ())
@@ -107,6 +108,10 @@ def _check_metadata(metadata: Any) -> None:
             and a[0] <= a[1] for a in anchored):
         raise InputError("must be a list of [start, end] in seconds, start <= end",
                          field="metadata.anchors")
+    for name, t in markers:
+        if not start <= t <= end:
+            raise InputError(f"{name!r} at {t:g} s is outside the motion ({start:g} to {end:g} s)",
+                             field="metadata.markers")
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,11 +154,7 @@ class Trajectory:
                     f"boundaries must lie inside ({times[0]:g}, {times[-1]:g}) s",
                     field="boundaries",
                 )
-        _check_metadata(self.metadata)
-        for name, t in self.metadata.get("markers", ()):
-            if not times[0] <= t <= times[-1]:
-                raise InputError(f"{name!r} at {t:g} s is outside the motion ({times[0]:g} to "
-                                 f"{times[-1]:g} s)", field="metadata.markers")
+        _check_metadata(self.metadata, times[0], times[-1])
         object.__setattr__(self, "times", times)
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "boundaries", bounds)
