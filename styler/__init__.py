@@ -1,9 +1,8 @@
 """styler: physics-validated emotional motion styling for a 9-DOF robot arm."""
 
+import importlib
+
 from styler.errors import InputError
-from styler.motion.trajectory import Trajectory
-from styler.robot.arm import CATEGORIES, JOINTS, Arm, load_arm
-from styler.robot.servos import SERVOS, Servo
 
 __version__ = "0.1.0"
 
@@ -21,10 +20,20 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    """`styler.Library` without importing the whole library at `import styler`."""
-    if name == "Library":
-        from styler.library import Library
+_LAZY = {"CATEGORIES": "styler.robot.arm", "JOINTS": "styler.robot.arm", "Arm": "styler.robot.arm",
+         "load_arm": "styler.robot.arm", "SERVOS": "styler.robot.servos",
+         "Servo": "styler.robot.servos", "Trajectory": "styler.motion.trajectory",
+         "Library": "styler.library"}
+"""Where each public name lives: imported on first use, so that `import styler` (and the
+command line's start) loads neither MuJoCo nor the library until a name is needed."""
 
-        return Library
+
+def __getattr__(name: str):
+    """A public name from its module, imported on first use."""
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'styler' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *__all__})

@@ -364,6 +364,20 @@ def record_with(backend: str, tmp_path: Path) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, env=env, timeout=120)
 
 
+def test_a_mujoco_gl_that_mujoco_does_not_know_is_one_line_before_anything_runs(tmp_path):
+    """MuJoCo refuses to import under such a MUJOCO_GL: every command that needs it says so in
+    one line, exit 2, nothing written; --debug shows MuJoCo's own traceback."""
+    p = record_with("bogus", tmp_path)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert p.stderr == ("styler: error: MUJOCO_GL=bogus: not an OpenGL backend MuJoCo knows; "
+                        "use egl, osmesa or glfw, or leave it unset\n")
+    assert p.stdout == "" and not (tmp_path / "out.gif").exists()
+    env = {**os.environ, "MUJOCO_GL": "bogus"}
+    p = subprocess.run([sys.executable, "-m", "styler.cli", "--debug", "list"],
+                       capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 1 and "Traceback" in p.stderr and "MUJOCO_GL: bogus" in p.stderr
+
+
 @pytest.mark.skipif(ctypes.util.find_library("OSMesa") is not None, reason="OSMesa is installed")
 def test_readme_osmesa_hint_without_osmesa_says_what_to_install(tmp_path):
     p = record_with("osmesa", tmp_path)

@@ -874,6 +874,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # also while the modules load and the options are parsed
         print("styler: interrupted", file=sys.stderr)
         return 130
+    except RuntimeError as e:  # MuJoCo refuses its own import on a MUJOCO_GL it does not know
+        if "--debug" in (sys.argv[1:] if argv is None else argv) or "MUJOCO_GL" not in str(e):
+            raise
+        print(f"styler: error: MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: not an OpenGL "
+              "backend MuJoCo knows; use egl, osmesa or glfw, or leave it unset", file=sys.stderr)
+        return 2
 
 
 def _run(argv: Sequence[str] | None) -> int:
