@@ -171,10 +171,14 @@ class Swing:
         """`after` (changed in place) with the deviation from its chords of each category that
         now swings farther than in `before` scaled back to that swing (the others as they are):
         what shapes a motion's detail must not make it swing farther."""
-        was, chord = self.of(before), chords(self.times, after, self.bounds, self.basis)
-        now = self.of(after, chord)
+        joints = before.shape[1]
+        both = chords(self.times, np.hstack([before, after]), self.bounds, self.basis)
+        own, chord = both[:, :joints], both[:, joints:]  # the chords of both in one pass
+        own -= before
+        was = largest(own, self.bounds[:-1]).mean(axis=0)  # |before − chord|, sign aside
+        off = np.subtract(after, chord, out=own)
+        now = largest(off, self.bounds[:-1]).mean(axis=0)
         ratio = np.where(now > np.maximum(was, MIN_AMPLITUDE), was / np.maximum(now, 1e-300), 1.0)
-        after -= chord
-        after *= MEMBERS @ ratio
-        after += chord
+        off *= MEMBERS @ ratio
+        np.add(off, chord, out=after)
         return after
