@@ -17,7 +17,7 @@ import pytest
 from styler.robot.arm import load_arm
 from styler.runtime import Performer, SimBackend
 from styler.runtime.performance import FINAL
-from styler.runtime.performer import STOP_TIME
+from styler.runtime.performer import STILL, STOP_TIME
 
 WAIT = 60.0  # s: a hang guard only
 
@@ -122,6 +122,33 @@ def test_a_cut_in_cancelled_as_soon_as_asked_ends_cancelled_without_a_jump(perfo
     next_event(events, "done", later.id)
     assert wave.state == "cancelled"
     assert within_speed(performer)
+
+
+def test_a_cut_in_cancelled_before_it_begins_stops_what_it_cut_short_smoothly(performer):
+    """A cut-in committed far ahead (planning has been slow) and cancelled before its first
+    goal: the knock it cut short there is moving fast, so the plan does not just end there
+    (the arm would stop dead); a smooth stop takes its place, announced "stopped"."""
+    events = performer.subscribe()
+    knock = performer.perform("knock", "angry")
+    next_event(events, "marker", knock.id)  # in the middle of the knocking, moving fast
+    performer._planning = 0.5  # s: the cut-in is spliced PLANNING_MARGIN times that ahead
+    wave = performer.perform("wave", "happy", when="now")
+    with performer._lock:
+        seg = next(s for s in performer._plan if s.performance is wave)
+        ahead = seg.start >= performer._tick + performer.lead_ticks
+        moving = np.abs(performer._splice_state(seg.start - 1)[1]).max()
+        wave.cancel()
+    stopped = next_event(events, "stopped")
+    assert wave.state == "cancelled" and wave.reason == "cancelled by the caller"
+    assert knock.state == "cancelled" and "cut in" in knock.reason
+    assert ahead and moving > STILL  # what this test is about: the knock cut short moving
+    ticks, q = goals(performer.log)
+    assert stopped["tick"] >= seg.start + round(STOP_TIME * performer.rate) - 2
+    dt = 1.0 / performer.rate
+    v = np.diff(q, axis=0) / (np.diff(ticks)[:, None] * dt)
+    a = np.diff(v, axis=0) / dt
+    assert np.max(np.abs(a)) < 80.0  # rad/s²: stopping dead from 2 rad/s in a tick is 200
+    assert np.abs(v[ticks[1:] == stopped["tick"]]).max() < 0.01  # rad/s: at rest by then
 
 
 def held_up(performer: Performer, times: int = 1, past: int = 20) -> list[int]:

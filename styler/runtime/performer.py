@@ -70,6 +70,10 @@ STOP_WITHIN = 2.0
 """s ahead a stop may start at most, when the loop keeps getting to its splice first (a
 machine so loaded that the performer's thread waits longer than the lead, again and again)."""
 
+STILL = 1e-3
+"""rad/s: the fastest joint speed at which the plan counts as at rest (a gesture ends at
+rest to within a few µrad/s; one cut short mid-motion moves far faster)."""
+
 ENTRY_SPEED = 1.0
 """rad/s: the fastest joint of an entry bridge (calm; well below every servo's limit)."""
 
@@ -366,7 +370,9 @@ class Performer:
                     return
                 later = [s.performance for s in self._plan if s.start > seg.start
                          and s.performance is not None and not s.performance.ended]
-                if not self._splice(seg.start, None):  # the loop got there first
+                # what it cut in on was cut short where it begins: stop that smoothly there
+                moving = np.max(np.abs(self._splice_state(seg.start - 1)[1])) > STILL
+                if not self._splice(seg.start, self._stop_at(seg.start) if moving else None):
                     handle._stop_on_start = True
                     return
                 self._queue_again(later)
@@ -996,16 +1002,7 @@ class Performer:
                 behind = [s.performance for s in self._plan if s.end > splice and s.performance
                           is not None and s.performance is not self._playing
                           and not s.performance.ended]
-                state = self._splice_state(splice)
-                try:  # shorter where a joint heads for its edge, which it would run past
-                    stop = smooth_stop(state, STOP_TIME, self.arm.lower, self.arm.upper,
-                                       self.rate, "stop")
-                except ValueError:  # even the shortest would: goals are clamped at the wire
-                    end = stopping_point(state, STOP_TIME, self.arm.lower, self.arm.upper)
-                    stop = bridge(state, end, STOP_TIME, self.rate, "stop")
-                goals = self._samples(stop)
-                if self._splice(splice, Segment("stop", splice, goals, None,
-                                                [(len(goals) - 1, {"event": "stopped"})])):
+                if self._splice(splice, self._stop_at(splice)):
                     self._end_stopped(behind, reason, requeue)
                     return
                 lead *= 2
@@ -1013,6 +1010,19 @@ class Performer:
                 self._emit("fault", None, kind="planner", message="no stop could be committed "
                            f"ahead of the control loop within {STOP_WITHIN:g} s; the motion "
                            "goes on as planned")
+
+    def _stop_at(self, splice: int) -> Segment:
+        """A smooth deceleration to a hold from what the plan commands at tick `splice`
+        (lock held), its last goal announcing "stopped"."""
+        state = self._splice_state(splice)
+        try:  # shorter where a joint heads for its edge, which it would run past
+            stop = smooth_stop(state, STOP_TIME, self.arm.lower, self.arm.upper, self.rate,
+                               "stop")
+        except ValueError:  # even the shortest would: goals are clamped at the wire
+            end = stopping_point(state, STOP_TIME, self.arm.lower, self.arm.upper)
+            stop = bridge(state, end, STOP_TIME, self.rate, "stop")
+        goals = self._samples(stop)
+        return Segment("stop", splice, goals, None, [(len(goals) - 1, {"event": "stopped"})])
 
     def _end_stopped(self, behind: list[Performance], reason: str, requeue: bool) -> None:
         """After a stop was committed (lock held): the playing performance ends cancelled,
