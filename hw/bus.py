@@ -19,6 +19,7 @@ import math
 import os
 import select
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -620,15 +621,18 @@ class Bus:
 
     # ---- safe states --------------------------------------------------------------------
 
-    def hold(self, exclude: tuple[int, ...] = (), last: np.ndarray | None = None) -> np.ndarray:
+    def hold(self, exclude: tuple[int, ...] = (), last: np.ndarray | None = None
+             ) -> tuple[np.ndarray, tuple[int, ...]]:
         """Goal = present position for every servo not excluded (fresh read; `last` known
-        positions for servos that do not answer it); returns the present positions used (9,).
+        positions for servos that do not answer it); returns the present positions used (9,)
+        and the servos not excluded that did not answer (their hold is not confirmed).
 
         A servo found outside its joint range gets no goal (it keeps the one it has): clamping
         its present position into the range would move it, which holding must not do."""
         reading = self.read(exclude=exclude)
         ticks = reading.ticks.copy()
         known = reading.ok.copy()
+        silent = tuple(i for k, i in enumerate(self.ids) if not known[k] and i not in exclude)
         if last is not None:
             ticks[~known] = np.asarray(last)[~known]
             known[:] = True
@@ -636,7 +640,7 @@ class Bus:
         ids = tuple(i for k, i in enumerate(self.ids)
                     if known[k] and inside[k] and i not in exclude)
         self.write_goals(ticks, ids)
-        return ticks
+        return ticks, silent
 
     def torque_off(self, exclude: tuple[int, ...] = (), tries: int = 3) -> tuple[int, ...]:
         """Torque off on every servo not excluded; returns the IDs where it is not confirmed."""
@@ -653,13 +657,15 @@ class Bus:
                 break
         return tuple(pending)
 
-    def safe_stop(self, exclude: tuple[int, ...] = (), last: np.ndarray | None = None) -> str:
-        """Put the servos in the configured safe state; returns "hold" or "torque_off"."""
+    def safe_stop(self, exclude: tuple[int, ...] = (), last: np.ndarray | None = None
+                  ) -> tuple[str, tuple[int, ...]]:
+        """Put the servos in the configured safe state; returns "hold" or "torque_off" and
+        the servos where it is not confirmed (no reply), or "unknown" when none confirms it."""
         if self.config.safety.safe_state == "torque_off":
-            self.torque_off(exclude)
-            return "torque_off"
-        self.hold(exclude, last)
-        return "hold"
+            state, unconfirmed = "torque_off", self.torque_off(exclude)
+        else:
+            state, unconfirmed = "hold", self.hold(exclude, last)[1]
+        return confirmed(state, unconfirmed, [i for i in self.ids if i not in exclude])
 
     # ---- transactions -------------------------------------------------------------------
 
@@ -845,3 +851,12 @@ class Bus:
             group.errors[servo_id] = error
         c.port.is_using = False
         return group
+
+
+def confirmed(state: str, unconfirmed: tuple[int, ...], asked: Sequence[int]
+              ) -> tuple[str, tuple[int, ...]]:
+    """A safe state as it can be stated: "unknown" when no servo asked confirmed it (the
+    whole bus is silent: nothing is known of any of them)."""
+    if asked and set(asked) <= set(unconfirmed):
+        return "unknown", tuple(unconfirmed)
+    return state, tuple(unconfirmed)

@@ -30,7 +30,7 @@ from typing import IO
 import numpy as np
 
 from hw import units
-from hw.bus import Bus, BusError, decode_hardware_error
+from hw.bus import Bus, BusError, confirmed, decode_hardware_error
 from hw.config import ArmConfig, load_config
 from styler.errors import InputError
 from styler.motion.trajectory import Trajectory
@@ -380,16 +380,20 @@ def _state_message(bus: Bus, config: ArmConfig, state: str, dead: tuple[int, ...
                    unconfirmed: tuple[int, ...], limp: tuple[int, ...]) -> str:
     watchdog = config.safety.watchdog
     others = "the other servos" if dead or limp else "all servos"
+    stops = (f"the servos' bus watchdog stops them within {watchdog * 20} ms" if watchdog else
+             "the servos keep their last goal (watchdog off)")
     if state == "hold":
         text = f"{others} holding position"
     elif state == "torque_off":
         text = f"torque off on {others}"
-        if unconfirmed:
-            text += f" (not confirmed for {_names(bus, unconfirmed)})"
+    elif unconfirmed:  # asked, and none answered
+        sent = ("holding position" if config.safety.safe_state == "hold" else "torque off")
+        return f"{sent} sent, but no servo answered to confirm it: state unknown; {stops}"
     else:
-        return ("the port is lost; " + (f"the servos' bus watchdog stops them within "
-                                        f"{watchdog * 20} ms" if watchdog else
-                                        "the servos keep their last goal (watchdog off)"))
+        return f"the port is lost; {stops}"
+    if unconfirmed:
+        why = ": no reply" if state == "hold" else ""
+        text += f" (not confirmed for {_names(bus, unconfirmed)}{why})"
     if limp:
         text += f"; {_names(bus, limp)}: torque off by its own shutdown"
     if dead:
@@ -440,9 +444,10 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
         _check_move(moves["soft_start"], rate, "the soft start from the present pose",
                     heat.HOLD if bus.was_powered else heat.COLD)
     except Refused as e:
-        state = bus.safe_stop()
+        state, unconfirmed = bus.safe_stop()
         raise Refused(f"{e.message}; nothing moved; "
-                      f"{_state_message(bus, config, state, (), (), ())}", e.report) from None
+                      f"{_state_message(bus, config, state, (), unconfirmed, ())}",
+                      e.report) from None
 
     durations = {"play": trajectory.duration, **{k: m.duration for k, m in moves.items()}}
     own_log = isinstance(log, str | Path)
@@ -558,9 +563,13 @@ def stop_after_fault(bus: Bus, config: ArmConfig, fault: _Fault,
         if state == "torque_off":
             unconfirmed = bus.torque_off(exclude=fault.dead)
         else:
-            final_goal = bus.hold(exclude=fault.dead, last=last)
+            final_goal, unconfirmed = bus.hold(exclude=fault.dead, last=last)
             if fault.kind in ("hardware_error", "tracking"):
                 limp = _limp(bus, fault.dead)
+        state, unconfirmed = confirmed(state, unconfirmed,
+                                       [i for i in config.ids if i not in fault.dead])
+        if state == "unknown" and fault.kind == "no_reply":  # not just the first one
+            fault = replace(fault, what="every servo stopped answering")
     except (KeyboardInterrupt, BusError):
         state = "unknown"
     bits: dict[int, int | None] = {}

@@ -228,6 +228,23 @@ def test_fault_ends_in_the_stated_safe_state_with_exit_1_and_one_line(
     assert_still(bus_process, [i for i in answering if i not in limp])
 
 
+def test_a_bus_where_no_servo_answers_any_more_ends_in_a_state_stated_unknown(
+        fake, tmp_path, motion_file):
+    """Every servo falls silent at once: the hold is sent, but nothing confirms it, so the
+    state is "unknown" and the line says so (not "the other servos holding position")."""
+    # 1 s after play's setup turns their torque on (none held before: the timers wait)
+    bus_process = fake(*(a for i in IDS for a in ("--fault", f"drop={i}@1.0")))
+    log = tmp_path / "run.jsonl"
+    code, out, err = finished(styler_play(bus_process, log, "neutral", motion_file))
+    summary = run_log(log)[1]
+    assert code == 1 and (summary["fault"], summary["safe_state"]) == ("no_reply", "unknown"), err
+    reason = summary["reason"]
+    assert reason in out.splitlines() and reason.startswith("stopped: every servo stopped "
+                                                            "answering")
+    assert reason.endswith("; holding position sent, but no servo answered to confirm it: "
+                           "state unknown; the servos' bus watchdog stops them within 200 ms")
+
+
 def test_slow_replies_are_a_timeout_fault_not_garbled_ones(fake, tmp_path, motion_file):
     bus_process = fake("--fault", "delay=50")  # beyond the 42 ms a reply may take on a pty
     log = tmp_path / "run.jsonl"
@@ -237,7 +254,9 @@ def test_slow_replies_are_a_timeout_fault_not_garbled_ones(fake, tmp_path, motio
     said = [line for line in (out + err).splitlines() if "no reply within 42 ms" in line]
     assert len(said) == 1 and said[0].endswith(
         "no reply within 42 ms: return delay time, latency timer or baud?)"
-        if said[0].startswith("styler: bus: ") else "all servos holding position"), out + err
+        if said[0].startswith("styler: bus: ") else "holding position sent, but no servo "
+        "answered to confirm it: state unknown; the servos' bus watchdog stops them within "
+        "200 ms"), out + err
     if not said[0].startswith("styler: bus: "):  # it got as far as streaming
         assert said[0].startswith("stopped: 3 read cycles in a row failed (no reply within 42 "
                                   "ms: return delay time, latency timer or baud?)")

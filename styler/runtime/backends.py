@@ -230,10 +230,10 @@ class HwBackend:
 
     def safe_stop(self) -> str:
         try:
-            state = self.bus.safe_stop(last=self.supervisor.last)
+            state, unconfirmed = self.bus.safe_stop(last=self.supervisor.last)
         except (BusError, *PORT_ERRORS):
-            state = "unknown"
-        return _state_message(self.bus, self.config, state, (), (), ())
+            state, unconfirmed = "unknown", ()
+        return _state_message(self.bus, self.config, state, (), unconfirmed, ())
 
     def close(self) -> None:
         if self.bus is not None:
