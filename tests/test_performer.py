@@ -271,6 +271,23 @@ def test_restyle_now_changes_the_rest_of_a_playing_gesture(performer):
     assert within_speed(performer)
 
 
+def test_restyle_now_keeps_every_marker_still_to_come(performer):
+    """Re-styled as it starts, the drink joins its new styling a blend later: the markers
+    that fall within that blend still fire, once each, in order, and are in its markers."""
+    events = performer.subscribe()
+    drink = performer.perform("drink")  # markers grasp, sip, put_down
+    names = [m["name"] for m in drink.markers]
+    next_event(events, "started", drink.id)
+    performer.set_mood("angry", ramp=0, restyle="now")
+    fired, restyled = [], False
+    while (event := events.get(timeout=WAIT))["event"] != "done" or event["id"] != drink.id:
+        if event["id"] == drink.id and event["event"] == "marker":
+            fired.append(event["name"])
+        restyled |= event["event"] == "mood" and event["id"] == drink.id and event["restyled"]
+    assert restyled and names == ["grasp", "sip", "put_down"]
+    assert fired == names and [m["name"] for m in drink.markers] == names
+
+
 def _restyling_thread() -> bool:
     """Whether this is a re-styling's own thread (not the planner's, nor the caller's)."""
     return threading.current_thread().name not in ("performer-plan", "MainThread")

@@ -853,9 +853,10 @@ class Performer:
         # a queued gesture blends too: it may cut the idle motion mid-breath, and the
         # shortest bridge within the speed limits can need any acceleration (torque)
         blend_time = handle.blend
-        skip = 0
+        skip = passed = 0
         if restyled:  # join the new styling a blend after where it had got
             blend_time = max(blend_time, RESTYLE_BLEND)
+            passed = min(len(body) - 2, round(progress * len(body)))
             skip = min(len(body) - 2, round(progress * len(body) + blend_time * self.rate))
             body = body[skip:]
         entry, report, why = self._find_entry(state, body, blend_time, warm)
@@ -893,7 +894,7 @@ class Performer:
                 return late
             offset = len(entry_goals)
             played, marks = self._as_played(handle, prepared, mood_name, splice, offset,
-                                           skip)
+                                           skip, passed)
             # re-styled: it plays on (no "started"); "t" of a marker event: when it passed
             events = [] if restyled else [(0, {"event": "started", "entry": offset / self.rate,
                                                **played})]
@@ -926,17 +927,26 @@ class Performer:
             self._idle_paused = False
 
     def _as_played(self, handle: Performance, prepared: Prepared, mood_name: str, splice: int,
-                   offset: int, skip: int) -> tuple[dict[str, Any], list[tuple[int, str, float]]]:
+                   offset: int, skip: int, passed: int = 0
+                   ) -> tuple[dict[str, Any], list[tuple[int, str, float]]]:
         """What a commit at tick `splice` plays of `handle`: an entry of `offset` goals, then
         the styled gesture from its goal `skip` on. Returns {"emotion", "duration", "markers"}
         as played, times in s from the gesture's first frame (for a re-styled rest, the first
         styling's, whose markers before the splice are kept), and the markers to come as
-        (goal of the segment after the entry, name, s from the gesture's first frame)."""
+        (goal of the segment after the entry, name, s from the gesture's first frame). A
+        re-styled rest blends from its goal `passed` (where the splice is in the new styling)
+        to `skip`: the markers between fire during the entry, at their share of it."""
         at = splice + offset
         start = handle._body_start if handle.reason == "restyled" else at
         shift = (at - skip - start) / self.rate  # s of the gesture before the styled one's 0
-        ahead = [(k - skip, name, t + shift) for name, t in markers(prepared.playable)
-                 if (k := round(t * self.rate)) >= skip]
+        ahead = []
+        for name, t in markers(prepared.playable):
+            k = round(t * self.rate)
+            if k >= skip:
+                ahead.append((k - skip, name, t + shift))
+            elif k >= passed:  # within the blend: at its share of the entry
+                j = round(offset * (k - passed) / max(skip - passed, 1)) - offset
+                ahead.append((j, name, (at + j - start) / self.rate))
         kept = [m for m in handle.markers if m["t"] < (splice - start) / self.rate] \
             if handle.reason == "restyled" else []
         played = {"emotion": f"mood:{mood_name}" if mood_name else handle.emotion,
