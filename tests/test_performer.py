@@ -390,6 +390,30 @@ def test_unknown_names_and_bad_options_queue_nothing(performer):
         performer.perform("moonwalk")
 
 
+def test_a_weight_times_intensity_beyond_the_limit_is_refused_when_asked(performer):
+    """angry@1.5 at intensity 2 is angry at 3: refused by set_mood and perform at once,
+    naming both numbers (not later, when planned, as "intensity 3"), and nothing queued or
+    changed; a gesture that takes a mood says it as a spec the library reads."""
+    from styler.errors import InputError
+
+    for call in (lambda: performer.set_mood("angry@1.5", intensity=2, ramp=0),
+                 lambda: performer.perform("wave", "angry@1.5", intensity=2)):
+        with pytest.raises(InputError) as e:
+            call()
+        assert e.value.field == "intensity" and "1.5" in e.value.message
+        assert "= 3" in e.value.message
+    assert performer.state()["queue"] == [] and performer.state()["mood"]["emotion"] is None
+    performer.set_mood("happy@2", intensity=0.75, ramp=0)  # happy at 1.5
+    with pytest.raises(InputError, match="above 2"):  # at intensity 2: happy at 3
+        performer.perform("wave", intensity=2)
+    assert performer.state()["queue"] == []
+    events = performer.subscribe()
+    wave = performer.perform("wave")
+    started = next_event(events, "started", wave.id)
+    assert started["emotion"] == "mood:happy@1.5"
+    performer.library.blend(started["emotion"].removeprefix("mood:"))  # a spec it reads
+
+
 def test_a_session_that_used_up_the_heat_budget_is_refused():
     """Heat carries over the session: servos whose estimate is past their rating (after a long
     strenuous session) refuse the next gesture, while the same gesture from a cool arm plays,

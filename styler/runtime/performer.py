@@ -54,7 +54,7 @@ from styler.runtime.backends import Backend, BackendFault, Feedback
 from styler.runtime.idle import breath
 from styler.runtime.loop import GoalStats, Loop
 from styler.runtime.performance import FINAL, WHEN, Performance
-from styler.style.transform import MAX_INTENSITY, Blend
+from styler.style.transform import MAX_INTENSITY, Blend, check_intensity
 
 LEAD = 0.06
 """s between a request and the tick where its first new goal is committed: the planning budget
@@ -305,8 +305,11 @@ class Performer:
             raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
                              field="intensity")
         self.library.gesture(gesture)  # unknown names raise here, listing the valid ones
-        if emotion is not None:
-            self.library.blend(emotion)
+        mood = self._mood
+        spec, scale = (emotion, 1.0) if emotion is not None else (mood.spec, mood.intensity)
+        if spec is not None:  # a mood-styled one: as the mood is now
+            check_intensity(self.library.blend(spec).scaled(scale),
+                            1.0 if intensity is None else intensity)
         self._ensure_running()
         handle = Performance(gesture, emotion or "", 1.0 if intensity is None else intensity,
                              when, float(blend))
@@ -388,11 +391,11 @@ class Performer:
         motion and applies to the next gesture without its own emotion; `restyle="now"` also
         re-styles the rest of a playing mood-styled gesture."""
         self._ensure_running()
-        if emotion is not None:
-            self.library.blend(emotion)
         if not (isinstance(intensity, int | float) and 0 <= intensity <= MAX_INTENSITY):
             raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
                              field="intensity")
+        if emotion is not None:  # a mood every gesture can take (at intensity 1)
+            check_intensity(self.library.blend(emotion), intensity)
         if not (isinstance(ramp, int | float) and 0 <= ramp <= 60):
             raise InputError(f"must be 0 to 60 s, got {ramp!r}", field="ramp")
         if restyle not in ("next", "now"):
@@ -590,8 +593,9 @@ class Performer:
         for spec, weight in ((mood.previous[0], mood.previous[1] * (1 - u)),
                              (mood.spec, mood.intensity * u)):
             if spec and weight > 0:
-                terms += self.library.blend(spec).scaled(weight).terms
-                names.append(f"{spec}@{weight:.3g}")
+                scaled = self.library.blend(spec).scaled(weight).terms
+                terms += scaled
+                names += [f"{t.name}@{w:.3g}" for t, w in scaled]
         return Blend(tuple(terms)), "+".join(names) or "neutral"
 
     def _splice_state(self, tick: int) -> np.ndarray:

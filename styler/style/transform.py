@@ -192,10 +192,23 @@ class Blend:
         return all(w == 0 for _, w in self.terms)
 
 
-def _check_intensity(value: float, what: str) -> float:
+def _check_intensity(value: float, field: str, what: str = "intensity") -> float:
     if not np.isfinite(value) or value < 0 or value > MAX_INTENSITY:
-        raise InputError(f"intensity {value:g} outside [0, {MAX_INTENSITY:g}]", field=what)
+        raise InputError(f"{what} {value:g} outside [0, {MAX_INTENSITY:g}]", field=field)
     return float(value)
+
+
+def check_intensity(emotion: Transform | Blend | None, intensity: float) -> Blend:
+    """The emotion at `intensity` as a blend, each term's weight × intensity within
+    [0, MAX_INTENSITY] (InputError naming both, field "intensity", if not)."""
+    blend = as_blend(emotion)
+    intensity = _check_intensity(intensity, "intensity")
+    for t, w in blend.terms:
+        _check_intensity(w, "emotion", f"{t.name}'s weight")
+        if w * intensity > MAX_INTENSITY:
+            raise InputError(f"{intensity:g} × {t.name}'s weight {w:g} = {w * intensity:g}, "
+                             f"above {MAX_INTENSITY:g}", field="intensity")
+    return blend.scaled(intensity)
 
 
 _TERM = re.compile(r"^\s*([^@+]+?)\s*(?:@\s*([-+0-9.eE]+))?\s*$")
@@ -208,14 +221,16 @@ def parse_blend(spec: str, resolve: Callable[[str], Transform | None]) -> Blend:
     for part in spec.split("+"):
         m = _TERM.match(part)
         if not m:
-            raise InputError(f"cannot read {part!r}; write NAME or NAME@WEIGHT joined by +",
-                             field="emotion")
+            where = ("an empty term" if not part.strip() else
+                     f"at {part.strip()!r}" if part.strip() != spec.strip() else "")
+            raise InputError(f"cannot read {spec!r}{': ' + where if where else ''}; write NAME "
+                             "or NAME@WEIGHT joined by +", field="emotion")
         name, weight_text = m.group(1), m.group(2)
         try:
             weight = float(weight_text) if weight_text else 1.0
         except ValueError:
             raise InputError(f"weight {weight_text!r} is not a number", field="emotion") from None
-        weight = _check_intensity(weight, f"emotion {name}")
+        weight = _check_intensity(weight, "emotion", f"{name}'s weight")
         transform = resolve(name)
         if transform is not None:
             terms.append((transform, weight))
@@ -424,9 +439,7 @@ def style(
     if rate is not None:
         check_rate(rate)
     chosen = _components(method, components)
-    blend = as_blend(emotion).scaled(_check_intensity(intensity, "intensity"))
-    for t, w in blend.terms:
-        _check_intensity(w, f"emotion {t.name}")
+    blend = check_intensity(emotion, intensity)
     if any(t.components is None for t, _ in blend.terms):
         chosen = ()
     label = {"emotion": blend.name, "intensity": float(intensity), "parts": list(parts),
