@@ -17,6 +17,7 @@ if the host itself dies.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import signal
@@ -351,8 +352,13 @@ class _Streamer:
                 line["hardware_error"] = reading.hardware_error.tolist()
             if fault is not None:
                 line["fault"] = fault.kind
-            self.log.write(json.dumps(line) + "\n")
-            self.log.flush()
+            try:
+                self.log.write(json.dumps(line) + "\n")
+                self.log.flush()
+            except OSError as e:  # a full disk: the motion stops, as on any fault
+                name, self.log = getattr(self.log, "name", "the log"), None
+                raise _Stop(fault or _Fault("log", f"{name}: cannot write the log "
+                                            f"({e.strerror or e})")) from None
         if fault is not None:
             raise _Stop(fault)
         if self.progress is not None:
@@ -476,13 +482,15 @@ def stream(trajectory: Trajectory, bus: Bus, config: ArmConfig, *, rate: float =
             skipped=streamer.skipped, clamped=streamer.clamped,
             final_goal=None if final_goal is None else tuple(int(v) for v in final_goal),
             fault=None if fault is None else fault.kind, warnings=tuple(bus.warnings))
-        if out is not None:
-            out.write(json.dumps({"summary": result.to_dict()}) + "\n")
-            out.flush()
+        if streamer.log is not None:  # unless it could not be written
+            with contextlib.suppress(OSError):
+                out.write(json.dumps({"summary": result.to_dict()}) + "\n")
+                out.flush()
         return result
     finally:
         if own_log:
-            out.close()
+            with contextlib.suppress(OSError):  # what a full disk lost is lost
+                out.close()
 
 
 def _play(streamer: _Streamer, moves: dict[str, Trajectory], trajectory: Trajectory, end: str,
@@ -625,12 +633,13 @@ def _restore_signals(previous) -> None:
 def checked_trajectory(trajectory: Trajectory, rate: float, report: Report | None = None
                        ) -> Trajectory:
     """The trajectory to stream, or Refused. With `report` (the trajectory's own feasible check,
-    e.g. `Prepared.report`) no second check runs unless it was made at another goal rate;
-    without one the trajectory is checked here, at this control rate."""
+    e.g. `Prepared.report`) no second check runs unless it was made at another goal rate or
+    without the simulation (no tracking check: `--no-sim`); without one the trajectory is
+    checked here, at this control rate."""
     if not isinstance(trajectory, Trajectory):
         raise TypeError(f"expected a Trajectory, got {type(trajectory).__name__}")
-    if report is not None and report.feasible and (
-            report.control_rate is None or abs(report.control_rate - rate) < 1e-9):
+    if report is not None and report.feasible and report.control_rate is not None \
+            and abs(report.control_rate - rate) < 1e-9:
         return trajectory
     report = check(trajectory, limits=CheckLimits(control_rate=rate))
     if not report.feasible:

@@ -245,6 +245,22 @@ def test_a_bus_where_no_servo_answers_any_more_ends_in_a_state_stated_unknown(
                            "state unknown; the servos' bus watchdog stops them within 200 ms")
 
 
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full to fill the log")
+def test_a_log_that_cannot_be_written_stops_the_arm_in_the_stated_safe_state(fake, motion_file):
+    """A full disk under --log (/dev/full) is a fault like any other: the servos are put in
+    the safe state, the line names the log and says the state, exit 1 (not "port lost")."""
+    bus_process = fake()
+    bus_process.hold()
+    code, out, err = finished(styler_play(bus_process, Path("/dev/full"), "neutral",
+                                          motion_file))
+    assert code == 1 and "Traceback" not in err, out + err
+    stopped = [line for line in out.splitlines() if line.startswith("stopped: ")]
+    assert stopped == [stopped[0]] and stopped[0].startswith(
+        "stopped: /dev/full: cannot write the log (No space left on device)"), out
+    assert stopped[0].endswith("; all servos holding position")
+    assert_still(bus_process, IDS)
+
+
 def test_slow_replies_are_a_timeout_fault_not_garbled_ones(fake, tmp_path, motion_file):
     bus_process = fake("--fault", "delay=50")  # beyond the 42 ms a reply may take on a pty
     log = tmp_path / "run.jsonl"

@@ -221,6 +221,19 @@ def test_motions_that_are_not_checked_feasible_are_refused_before_the_bus():
         play(prepared, "hw", port="/dev/no-such-port")
 
 
+def test_a_report_made_without_the_simulation_is_no_pass_for_the_servos():
+    """`--no-sim` skips the tracking check: its feasible report is checked again, with the
+    simulation, before a bus is opened (angry knock at 5 Hz passes without it, not with it)."""
+    from styler.library import Library
+    from styler.physics.check import CheckLimits
+
+    knock = Library().style("knock", "angry")
+    fast = check(knock, limits=CheckLimits(control_rate=5.0, simulate=False))
+    assert fast.feasible and fast.control_rate is None
+    with pytest.raises(Refused, match=r"failed the physics check.*tracking"):
+        play_hw(knock, "/dev/no-such-port", report=fast, rate=5.0)
+
+
 def test_soft_start_from_outside_the_joint_ranges_is_refused_and_nothing_moves(fake, tmp_path,
                                                                              motion):
     # this map reads the sternum 400 ticks (0.61 rad) lower than it is: below its range

@@ -10,6 +10,7 @@ import json
 import queue
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -472,6 +473,24 @@ def test_a_lost_control_loop_is_a_fault_and_nothing_more_is_accepted(performer):
     assert wave.wait(WAIT) == "failed"
     with pytest.raises(InputError, match="control loop"):
         performer.perform("knock")
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full to fill the log")
+def test_a_log_that_cannot_be_written_is_a_fault_in_a_stated_safe_state():
+    """The goal log on a full disk (/dev/full): the motion ends in the safe state, with a
+    fault event naming the log and saying the state; the performer accepts nothing more."""
+    from styler.errors import InputError
+
+    with Performer(SimBackend(log="/dev/full"), prepare_ahead=False) as performer:
+        deadline = time.monotonic() + WAIT  # a hang guard: the first goal (idle) fills it
+        while performer.state()["running"] and time.monotonic() < deadline:
+            time.sleep(0.01)
+        state = performer.state()
+        assert (state["stopped_by"], state["safe_state"]) == ("fault", "hold")
+        assert state["fault"] == ("/dev/full: cannot write the log (No space left on device); "
+                                  "all servos holding position")
+        with pytest.raises(InputError, match="cannot write the log"):
+            performer.perform("knock")
 
 
 def test_motions_styled_by_a_ramping_mood_are_kept_within_a_bound():

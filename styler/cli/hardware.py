@@ -147,7 +147,9 @@ def run_play(prepared: Prepared, *, port: str | None, baud: int | None = None, r
     arm_config = load_config(config)
     if (unguarded := watchdog_warning(arm_config)) is not None:
         print(f"styler: warning: {unguarded}", file=err)
-    header = (f"{prepared.emotion} {name}: {motion.duration:.2f} s, checked feasible; "
+    checked = ("checked feasible" if prepared.report.control_rate is not None else
+               "checked without the simulation (--no-sim), so checked again with it first")
+    header = (f"{prepared.emotion} {name}: {motion.duration:.2f} s, {checked}; "
               f"streaming at {rate:g} Hz to {port or arm_config.bus.port}")
     line = _ProgressLine(out, header)
     try:

@@ -864,7 +864,8 @@ def _add_check_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--velocity-limit", type=float, default=None,
                    help="joint speed limit, rad/s, on top of 90%% of each servo's no-load speed")
     p.add_argument("--no-sim", action="store_true",
-                   help="skip the forward simulation (no tracking check)")
+                   help="skip the forward simulation (no tracking check; --hw runs it "
+                   "anyway before streaming)")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

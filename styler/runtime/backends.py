@@ -133,7 +133,11 @@ class SimBackend:
         self._goal = self.data.ctrl.copy()
         pose = self.data.qpos[self._q].copy()
         if self._log is not None:
-            _write_log(self._log, wall, self.ticks, tick, self._goal, pose)
+            try:
+                _write_log(self._log, wall, self.ticks, tick, self._goal, pose)
+            except OSError as e:
+                raise BackendFault("log", f"{_unwritable(self)}: cannot write the log "
+                                   f"({e.strerror or e}); {self.safe_stop()}", "hold") from None
         self.ticks += 1
         return Feedback(pose)
 
@@ -142,9 +146,7 @@ class SimBackend:
         return "all servos holding position"
 
     def close(self) -> None:
-        if self._log is not None:
-            self._log.close()
-            self._log = None
+        _close_log(self)
 
 
 class HwBackend:
@@ -190,8 +192,12 @@ class HwBackend:
             raise BackendFault("port", f"serial port lost ({e}); "
                                f"{then.removeprefix('the port is lost; ')}", "unknown") from None
         if self._log is not None:
-            _write_log(self._log, wall, self.ticks, tick, sent, reading.ticks, reading.ok,
-                       reading.comm)
+            try:
+                _write_log(self._log, wall, self.ticks, tick, sent, reading.ticks, reading.ok,
+                           reading.comm)
+            except OSError as e:  # a full disk: a fault like any other, in the safe state
+                self._fail(_Fault("log", f"{_unwritable(self)}: cannot write the log "
+                                  f"({e.strerror or e})"))
         self.ticks += 1
         _, fault = sup.feed(reading, sent)
         pose = np.where(reading.ok, self.config.to_radians(reading.ticks), np.nan)
@@ -240,9 +246,21 @@ class HwBackend:
             with contextlib.suppress(BusError, *PORT_ERRORS):
                 self.bus.__exit__(None, None, None)
             self.bus = None
-        if self._log is not None:
-            self._log.close()
-            self._log = None
+        _close_log(self)
+
+
+def _unwritable(backend: SimBackend | HwBackend) -> str:
+    """The name of a backend's log that could not be written (it writes no more to it)."""
+    name = getattr(backend._log, "name", "the log")
+    _close_log(backend)
+    return str(name)
+
+
+def _close_log(backend: SimBackend | HwBackend) -> None:
+    if backend._log is not None:
+        with contextlib.suppress(OSError):  # what a full disk lost is lost
+            backend._log.close()
+        backend._log = None
 
 
 def _open_log(path: str | Path | None) -> IO[str] | None:
