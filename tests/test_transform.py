@@ -123,6 +123,20 @@ def test_a_blend_multiplies_its_terms_ratios(slowdown, speedup, method, componen
                                          rel=0.05)
 
 
+def test_a_blend_extrapolates_no_further_than_one_emotion_may(slowdown):
+    """Weights add: slow@1+slow@1 is slow at 2 (allowed, the same motion); slow@2+slow@0.5
+    is slow at 2.5 and slow@1+slow@0.5 at intensity 1.5 is slow at 2.25: both refused."""
+    motion = target_motion()
+    twice = style(motion, Blend(((slowdown, 1.0), (slowdown, 1.0))))
+    assert np.allclose(twice.positions, style(motion, slowdown, 2.0).positions)
+    for blend, intensity, field in ((Blend(((slowdown, 2.0), (slowdown, 0.5))), 1.0, "emotion"),
+                                    (Blend(((slowdown, 1.0), (slowdown, 0.5))), 1.5,
+                                     "intensity")):
+        with pytest.raises(InputError, match="above 2") as e:
+            style(motion, blend, intensity)
+        assert e.value.field == field
+
+
 def test_opposite_emotions_cancel(slowdown):
     fast = learn(swing([1.5 * t for t in KEYS]), swing(KEYS), name="fast")
     out = style(target_motion(), Blend(((slowdown, 1.0), (fast, 1.0))), parts=("speed",))

@@ -194,20 +194,27 @@ class Blend:
 
 def _check_intensity(value: float, field: str, what: str = "intensity") -> float:
     if not np.isfinite(value) or value < 0 or value > MAX_INTENSITY:
-        raise InputError(f"{what} {value:g} outside [0, {MAX_INTENSITY:g}]", field=field)
+        raise InputError(f"{what} {value:.10g} outside [0, {MAX_INTENSITY:g}]", field=field)
     return float(value)
 
 
 def check_intensity(emotion: Transform | Blend | None, intensity: float) -> Blend:
-    """The emotion at `intensity` as a blend, each term's weight × intensity within
-    [0, MAX_INTENSITY] (InputError naming both, field "intensity", if not)."""
+    """The emotion at `intensity` as a blend, its weights added × intensity within
+    [0, MAX_INTENSITY] (InputError naming both, field "intensity", if not): a blend
+    extrapolates no further than one emotion may."""
     blend = as_blend(emotion)
     intensity = _check_intensity(intensity, "intensity")
     for t, w in blend.terms:
         _check_intensity(w, "emotion", f"{t.name}'s weight")
-        if w * intensity > MAX_INTENSITY:
-            raise InputError(f"{intensity:g} × {t.name}'s weight {w:g} = {w * intensity:g}, "
-                             f"above {MAX_INTENSITY:g}", field="intensity")
+    total = sum(w for _, w in blend.terms)
+    if total > MAX_INTENSITY:  # angry@2+angry@2 is angry at 4
+        raise InputError(f"the weights of {blend.name} add up to {total:g}, above "
+                         f"{MAX_INTENSITY:g}", field="emotion")
+    if total * intensity > MAX_INTENSITY:
+        weights = (f"{blend.terms[0][0].name}'s weight" if len(blend.terms) == 1 else
+                   f"the weights of {blend.name}, added,")
+        raise InputError(f"{intensity:g} × {weights} {total:g} = {total * intensity:g}, above "
+                         f"{MAX_INTENSITY:g}", field="intensity")
     return blend.scaled(intensity)
 
 
