@@ -415,6 +415,28 @@ def test_a_weight_times_intensity_beyond_the_limit_is_refused_when_asked(perform
     performer.library.blend(started["emotion"].removeprefix("mood:"))  # a spec it reads
 
 
+def test_a_signal_to_the_server_refuses_new_motion_while_the_arm_stops(quiet):
+    """SIGINT or SIGTERM to `styler serve`: from that moment no new gesture or mood is taken
+    (a request in flight gets a 503 with the reason), while stop still works, so the
+    shutdown's smooth stop is the last motion."""
+    import signal
+
+    import uvicorn
+
+    from styler.errors import InputError
+    from styler.runtime.server import _Server, create_app
+
+    server = _Server(uvicorn.Config(create_app(quiet)))
+    server.performer = quiet
+    server.handle_exit(signal.SIGTERM, None)
+    for call in (lambda: quiet.perform("wave"), lambda: quiet.set_mood("sad")):
+        with pytest.raises(InputError, match="shutting down") as e:
+            call()
+        assert e.value.field == "performer"
+    assert quiet.state()["queue"] == [] and quiet.state()["mood"]["emotion"] is None
+    quiet.stop()  # still obeyed
+
+
 def test_a_session_that_used_up_the_heat_budget_is_refused():
     """Heat carries over the session: servos whose estimate is past their rating (after a long
     strenuous session) refuse the next gesture, while the same gesture from a cool arm plays,

@@ -207,6 +207,7 @@ class Performer:
         self._wake = threading.Event()
         self._running = False
         self._closed = False  # the event dispatcher runs until close()
+        self._refusing = ""  # why new motion is refused while the rest stops (refuse_new)
         self._fault: BackendFault | None = None
         self._estopped_in: str | None = None  # after an estop: the safe state it left
         self._pose = np.full(len(JOINTS), np.nan)
@@ -310,7 +311,7 @@ class Performer:
         if spec is not None:  # a mood-styled one: as the mood is now
             check_intensity(self.library.blend(spec).scaled(scale),
                             1.0 if intensity is None else intensity)
-        self._ensure_running()
+        self._ensure_accepting()
         handle = Performance(gesture, emotion or "", 1.0 if intensity is None else intensity,
                              when, float(blend))
         handle._cancel = self.cancel
@@ -390,7 +391,7 @@ class Performer:
         """Set the standing emotion (None: neutral). It ramps in over `ramp` s for the idle
         motion and applies to the next gesture without its own emotion; `restyle="now"` also
         re-styles the rest of a playing mood-styled gesture."""
-        self._ensure_running()
+        self._ensure_accepting()
         if not (isinstance(intensity, int | float) and 0 <= intensity <= MAX_INTENSITY):
             raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
                              field="intensity")
@@ -518,10 +519,21 @@ class Performer:
 
     # ---- planning -----------------------------------------------------------------------
 
+    def refuse_new(self, reason: str) -> None:
+        """From now on refuse new gestures and moods with `reason` (InputError, field
+        "performer"), while stop, cancel and estop still work: a shutdown has begun."""
+        self._refusing = reason
+
     def _ensure_running(self) -> None:
         """InputError (field "performer": the server's 503) with why nothing is accepted."""
         if not self._running:
             raise InputError(self._ended_because(), field="performer")
+
+    def _ensure_accepting(self) -> None:
+        """As `_ensure_running`, and not after `refuse_new`."""
+        self._ensure_running()
+        if self._refusing:
+            raise InputError(self._refusing, field="performer")
 
     def _ended_because(self) -> str:
         """Why the performer does not run, and how to go on: one line."""

@@ -303,13 +303,17 @@ def listen(host: str, port: int, allow_remote: bool = False) -> socket.socket:
 
 
 class _Server(uvicorn.Server):
-    """uvicorn's server, remembering the first signal that asked it to stop."""
+    """uvicorn's server, remembering the first signal that asked it to stop; from then on its
+    performer takes no new gesture or mood (a request still in flight gets a 503)."""
 
     signal: int | None = None
+    performer: Performer | None = None
 
     def handle_exit(self, sig: int, frame) -> None:
         if self.signal is None:
             self.signal = sig
+        if self.performer is not None:
+            self.performer.refuse_new("the server is shutting down")
         super().handle_exit(sig, frame)
 
 
@@ -329,6 +333,7 @@ def serve(performer: Performer, host: str = HOST, port: int = PORT, *,
     config = uvicorn.Config(create_app(performer), log_level="warning", access_log=False,
                             timeout_graceful_shutdown=2, lifespan="off")
     server = _Server(config)
+    server.performer = performer
     # from now on a signal stops the server, even one that comes before it runs (uvicorn
     # installs its own while it runs, then restores these and raises the signal again)
     previous = {s: signal.signal(s, server.handle_exit) for s in (signal.SIGINT, signal.SIGTERM)}
