@@ -184,6 +184,24 @@ def test_a_matrix_interrupted_kills_its_workers_at_once(tmp_path, monkeypatch):
     assert started < 20  # of 360: a few per worker, not the rest of the matrix
 
 
+def test_the_matrix_workers_leave_ctrl_c_to_the_parent(tmp_path, monkeypatch):
+    """A terminal's Ctrl-C reaches every process of the group: the workers ignore it (the
+    parent ends the pool), so it prints one line, not a traceback per worker."""
+    import signal
+
+    log = tmp_path / "sigint"
+
+    def cell(gesture, emotion, intensity, library):  # in the workers (forked)
+        with log.open("a") as f:
+            f.write(f"{signal.getsignal(signal.SIGINT) is signal.SIG_IGN}\n")
+        return feasibility.Cell(gesture, emotion, intensity, "ok")
+
+    monkeypatch.setattr(feasibility, "cell", cell)
+    cells = feasibility.matrix(intensities=(1.0,))
+    assert set(log.read_text().split()) == {"True"} and len(log.read_text().split()) == len(cells)
+    assert signal.getsignal(signal.SIGINT) is not signal.SIG_IGN  # the parent's own is kept
+
+
 def test_only_regular_files_are_read_as_gestures_or_emotions(tmp_path):
     """A device or a FIFO given as a file (e.g. over the HTTP API) is refused at once: a FIFO
     would block the reader, /dev/zero would never end."""

@@ -8,6 +8,7 @@ committed matrix, written by `styler matrix -o docs/library.md`.
 from __future__ import annotations
 
 import multiprocessing
+import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -61,6 +62,12 @@ def _cell(job: tuple[int, tuple[str, str, float, Library]]) -> tuple[int, Cell]:
     return job[0], cell(*job[1])
 
 
+def _worker() -> None:
+    """A pool worker leaves Ctrl-C to the parent, which ends the pool (a terminal sends
+    SIGINT to every process of the group: each worker printed its own traceback)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def matrix(library: Library | None = None, intensities: Sequence[float] = INTENSITIES, *,
            workers: int = 2, progress: Callable[[int, int], None] | None = None) -> list[Cell]:
     """Every built-in gesture × emotion (not neutral) × intensity, in a fixed order.
@@ -72,7 +79,7 @@ def matrix(library: Library | None = None, intensities: Sequence[float] = INTENS
     cells: list[Cell | None] = [None] * len(jobs)
     # a multiprocessing pool, not concurrent.futures: left by an exception (Ctrl-C) it kills
     # its workers at once rather than waiting for every cell still to come
-    with multiprocessing.get_context("fork").Pool(workers) as pool:
+    with multiprocessing.get_context("fork").Pool(workers, initializer=_worker) as pool:
         for done, (k, found) in enumerate(pool.imap_unordered(_cell, enumerate(jobs)), 1):
             cells[k] = found
             if progress:
