@@ -268,6 +268,46 @@ def test_build_emotions_outside_a_checkout_needs_o(tmp_path, installed, monkeypa
     assert list(installed.iterdir()) == []
 
 
+def test_build_emotions_writes_all_or_nothing(tmp_path, monkeypatch):
+    """A style with no takes is refused before anything is learned; an error (or Ctrl-C)
+    while learning leaves the emotions folder as it was: nothing is written until all are
+    learned (it had replaced them one by one, leaving a mixed set)."""
+    import styler.motion.files
+    import styler.style.transform
+
+    data, out = tmp_path / "data", tmp_path / "out"
+    data.mkdir(), out.mkdir()
+    (out / "angry.json").write_text("old\n")
+    styles = [r.style for r in emotions.read_recipes().emotions]
+    for style in ["normal", *styles[:-1]]:  # the last style has no take yet
+        (data / f"dataset-1_bow_{style}_001.bvh").write_text("")
+    learned = []
+    real = styler.style.transform.learn
+    monkeypatch.setattr(styler.style.transform, "learn",
+                        lambda *a, **k: learned.append(k["name"]) or None)
+    with pytest.raises(InputError, match=repr(styles[-1])):
+        emotions.build_emotions(data, out)
+    assert learned == []
+    (data / f"dataset-1_bow_{styles[-1]}_001.bvh").write_text("")
+
+    motion = keyed_motion([{}, {"elbow_flex": 0.5}, {}], [0.0, 0.5, 1.0])
+    slower = motion.replace(times=motion.times * 1.2)
+
+    def learn(*args, **kwargs):
+        if len(learned) == 2:
+            raise KeyboardInterrupt
+        learned.append(kwargs["name"])
+        return real(motion, slower, name=kwargs["name"])
+
+    monkeypatch.setattr(styler.style.transform, "learn", learn)
+    monkeypatch.setattr(styler.motion.files, "read_trajectory", lambda *a, **k: None)
+    with pytest.raises(KeyboardInterrupt):
+        emotions.build_emotions(data, out)
+    assert learned == ["angry", "sad"]
+    assert sorted(p.name for p in out.iterdir()) == ["angry.json"]
+    assert (out / "angry.json").read_text() == "old\n"
+
+
 def test_build_emotions_from_a_checkout_writes_there_wherever_it_runs(tmp_path, monkeypatch):
     checkout = fake_checkout(tmp_path / "clone")
     monkeypatch.setattr(emotions, "emotions_dir", lambda: checkout)  # an editable install

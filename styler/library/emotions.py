@@ -127,7 +127,8 @@ def default_output(cwd: Path | None = None) -> tuple[Path, Path]:
 def build_emotions(data: Path, out: Path | None = None,
                    recipes: Path | None = None) -> list[Path]:
     """Learn every shipped emotion from the dataset folder and write its transform file into
-    `out` (default: `default_output()`, with that checkout's recipes).
+    `out` (default: `default_output()`, with that checkout's recipes): all of them once all
+    are learned, none if any fails.
 
     The command recorded in each file's provenance (`styler learn ...`, paths relative to the
     dataset folder) reproduces it exactly.
@@ -145,13 +146,16 @@ def build_emotions(data: Path, out: Path | None = None,
     out = Path(out)
     book = read_recipes(recipes)
     takes = first_takes(captures(data))
-    written = []
-    for r in book.emotions:
+    contents = {}
+    for r in book.emotions:  # every emotion's takes found before any is learned
         have = sorted(c for c, st in takes if st == r.style and (c, "normal") in takes)
-        chosen = [c for c in have if r.contents is None or c in r.contents]
-        if not chosen:
+        contents[r.name] = [c for c in have if r.contents is None or c in r.contents]
+        if not contents[r.name]:
             raise InputError(f"no content has both normal and {r.style!r} takes",
                              source=str(data), field=r.name)
+    learned = []
+    for r in book.emotions:
+        chosen = contents[r.name]
         pairs = [(takes[(c, "normal")], takes[(c, r.style)]) for c in chosen]
         files = [cap for pair in pairs for cap in pair]
         rel = [c.path.relative_to(data).as_posix() for c in files]
@@ -181,5 +185,6 @@ def build_emotions(data: Path, out: Path | None = None,
                     + (f"; {r.tune.why}" if r.tune.why else "") + ")")
             transform = tune(transform, tempo=r.tune.tempo, amplitude=amplitude, lean=lean,
                              note=note)
-        written.append(write_transform(transform, out / f"{r.name}.json"))
-    return written
+        learned.append((transform, out / f"{r.name}.json"))
+    # written only once every one is learned: an error or Ctrl-C leaves the old set whole
+    return [write_transform(transform, path) for transform, path in learned]
