@@ -137,7 +137,7 @@ def test_play_hw_streams_the_checked_trajectory_at_the_stated_rate(fake, tmp_pat
                                           50))
     assert code == 0, out + err
     header, reason, figures = out.splitlines()
-    assert "checked feasible; streaming at 50 Hz" in header
+    assert " at intensity 1: " in header and "checked feasible; streaming at 50 Hz" in header
     assert reason.startswith("completed: ") and "holding the last pose" in reason
     cycles, summary = run_log(log)
     assert figures.startswith(f"{len(cycles)} cycles at ")

@@ -149,7 +149,8 @@ def run_play(prepared: Prepared, *, port: str | None, baud: int | None = None, r
         print(f"styler: warning: {unguarded}", file=err)
     checked = ("checked feasible" if prepared.report.control_rate is not None else
                "checked without the simulation (--no-sim), so checked again with it first")
-    header = (f"{prepared.emotion} {name}: {motion.duration:.2f} s, {checked}; "
+    header = (f"{prepared.emotion} {name} at intensity {prepared.intensity:g}: "
+              f"{motion.duration:.2f} s, {checked}; "
               f"streaming at {rate:g} Hz to {port or arm_config.bus.port}")
     line = _ProgressLine(out, header)
     try:
