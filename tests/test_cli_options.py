@@ -488,6 +488,31 @@ def test_a_renderer_that_cannot_render_is_refused_before_anything_runs(tmp_path)
     assert p.stdout == "" and not (tmp_path / "out.gif").exists()
 
 
+def test_boundaries_beyond_the_motion_name_the_option_and_the_motion(tmp_path, capsys):
+    code, out, err = run_cli(["apply", "angry", "knock", "-o", tmp_path / "o.csv",
+                              "--boundaries", "100"], capsys)
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    assert err.startswith("styler: error: --boundaries: boundaries must lie inside (0, ")
+    assert err.endswith(" s, the span of knock\n") and list(tmp_path.iterdir()) == []
+
+
+def test_tune_takes_an_emotion_by_name_as_every_command_does(tmp_path, capsys):
+    """`styler tune angry ...` reads the library's angry (a file path works too); neutral,
+    the identity, has nothing to tune."""
+    from styler.library import Library
+    from styler.style.transform_file import read_transform
+
+    out = tmp_path / "quick.json"
+    code, _, err = run_cli(["tune", "angry", "--tempo", "1.2", "-o", out], capsys)
+    assert code == 0, err
+    tuned, angry = read_transform(out), Library().emotion("angry")
+    assert tuned.name == "angry" and tuned.components["tempo"].tuned == pytest.approx(
+        1.2 * angry.components["tempo"].tuned)
+    code, _, err = run_cli(["tune", "neutral", "--tempo", "1.2", "-o", tmp_path / "n.json"],
+                           capsys)
+    assert code == 2 and "nothing to tune" in err and not (tmp_path / "n.json").exists()
+
+
 def test_boundary_times_must_increase_as_in_a_gesture_file(tmp_path, capsys):
     """--boundaries (and learn's per-take ones) are refused out of order, repeated or not
     finite, as a gesture file's are, not silently sorted."""

@@ -195,7 +195,9 @@ Frame Time: 0.1
 @pytest.mark.parametrize(
     ("text", "words"),
     [
-        ("", "MOTION"),
+        ("", "empty: not a BVH file"),
+        ("time,sternum_flex\n0,0.1\n", "not a BVH file: it begins 'time,sternum_flex'"),
+        ("HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\n}\n", "MOTION"),
         ("HIERARCHY\nROOT A\n{\nOFFSET 0 0\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n0\n", "OFFSET"),
         ("HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 1 Wrotation\n}\nMOTION\nFrames: 1\n"
          "Frame Time: 0.1\n0\n", "channels"),

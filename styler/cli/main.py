@@ -223,10 +223,9 @@ def cmd_learn(args: argparse.Namespace) -> int:
         n_file, e_file, side = files[2 * k], files[2 * k + 1], sides[k]
         neutral = read_trajectory(n_file, side=side)
         emotional = read_trajectory(e_file, side=side)
-        if args.boundaries_neutral is not None:
-            neutral = neutral.replace(boundaries=args.boundaries_neutral)
-        if args.boundaries_emotional is not None:
-            emotional = emotional.replace(boundaries=args.boundaries_emotional)
+        neutral = _bounded(neutral, args.boundaries_neutral, "--boundaries-neutral", n_file)
+        emotional = _bounded(emotional, args.boundaries_emotional, "--boundaries-emotional",
+                             e_file)
         pairs.append((neutral, emotional))
         sources += [Source(role, Path(f).name, sha256_file(f))
                     for role, f in (("neutral", n_file), ("emotional", e_file))]
@@ -256,11 +255,15 @@ def cmd_learn(args: argparse.Namespace) -> int:
 def cmd_tune(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from styler.style.transform_file import read_transform, write_transform
+    from styler.library import Library
+    from styler.style.transform_file import write_transform
     from styler.style.tuning import angle, describe, tune
 
     _output(args.output, "-o", (".json",))
-    transform = read_transform(args.transform)
+    transform = Library().emotion(args.transform)  # a name, as everywhere, or a file
+    if transform is None:
+        raise InputError("the identity has nothing to tune; tune a learned emotion",
+                         source=args.transform)
     amplitude = {}
     for item in args.amplitude:
         group, _, factor = item.partition("=")
@@ -299,9 +302,8 @@ def _styled(args: argparse.Namespace, library=None):
     from styler.style.transform import style
 
     library = library or Library()
-    neutral = library.gesture(args.gesture)
-    if getattr(args, "boundaries", None) is not None:
-        neutral = neutral.replace(boundaries=args.boundaries)
+    neutral = _bounded(library.gesture(args.gesture), getattr(args, "boundaries", None),
+                       "--boundaries", args.gesture)
     blend = library.blend(args.emotion)
     styled = style(neutral, blend, args.intensity, parts=args.parts, speed_mode=args.speed_mode,
                    rate=getattr(args, "rate", None), method=args.method,
@@ -397,14 +399,24 @@ def _limits(args: argparse.Namespace):
                        velocity_limit=args.velocity_limit, simulate=not args.no_sim)
 
 
+def _bounded(motion, bounds, option: str, where: str):
+    """The motion with the basic-period boundaries an option gave (None: as it is); one
+    outside its time span is refused naming the option and the motion."""
+    if bounds is None:
+        return motion
+    try:
+        return motion.replace(boundaries=bounds)
+    except InputError as e:
+        raise InputError(f"{e.problem}, the span of {where}", source=option) from None
+
+
 def _prepare(args: argparse.Namespace, limits):
     from styler.library import Library
     from styler.library.prepare import prepare
 
     library = Library()
-    neutral = library.gesture(args.gesture)
-    if args.boundaries is not None:
-        neutral = neutral.replace(boundaries=args.boundaries)
+    neutral = _bounded(library.gesture(args.gesture), args.boundaries, "--boundaries",
+                       args.gesture)
     bar = None
 
     def progress(checks: int) -> None:
@@ -706,7 +718,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = command("tune", "adjust a learned emotion by hand (recorded in its provenance)",
                 cmd_tune)
-    p.add_argument("transform", metavar="TRANSFORM.json", help="the emotion to adjust")
+    p.add_argument("transform", metavar="EMOTION", help="the emotion to adjust: a name or a "
+                   "transform file")
     p.add_argument("-o", "--output", required=True, help="tuned transform file (.json)")
     p.add_argument("--tempo", type=float, default=1.0,
                    help="pace factor: 1.2 is 20%% faster, 0.8 slower (default 1)")

@@ -146,6 +146,10 @@ def _read(path: str | Path) -> bytes:
 def parse_bvh(text: str, source: str = "") -> Bvh:
     """Parse BVH text; `source` names it in errors."""
     lines = text.splitlines()
+    first = next((line.split()[0] for line in lines if line.split()), "")
+    if first.lstrip("\ufeff") != "HIERARCHY":
+        raise InputError(f"not a BVH file: it begins {first[:20]!r}, not HIERARCHY" if first
+                         else "empty: not a BVH file", source=source)
     split = next((k for k, line in enumerate(lines) if line.split()[:1] == ["MOTION"]), None)
     if split is None:
         raise InputError("no MOTION section", source=source)
