@@ -24,6 +24,14 @@ DEFAULT_PATH = Path(__file__).resolve().parent / "arm9.toml"
 BAUD_RATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000)
 """Baud rates both the X-series servos and dynamixel-sdk 4.1.0 accept (the SDK refuses 4.5M)."""
 
+
+def check_baud(baud: int | None, source: str = "--baud", field: str | None = None) -> None:
+    """A baud rate the servos and adapters speak (None: the configuration's)."""
+    if baud is not None and baud not in BAUD_RATES:
+        raise InputError(f"{baud} is not one of {', '.join(map(str, BAUD_RATES))}",
+                         source=source, field=field)
+
+
 SAFE_STATES = ("hold", "torque_off")
 PLAYBACK_ENDS = ("hold", "rest")
 MAX_ID = 252
@@ -159,9 +167,7 @@ def parse_config(doc: dict[str, Any], source: str) -> ArmConfig:
     _keys(joints, set(JOINTS), source, "joints", what="joint")
 
     baud = _int(bus.get("baud", 1_000_000), source, "bus.baud")
-    if baud not in BAUD_RATES:
-        raise InputError(f"{baud} is not one of {', '.join(map(str, BAUD_RATES))}",
-                         source=source, field="bus.baud")
+    check_baud(baud, source, "bus.baud")
     bus_settings = BusSettings(port=_str(bus.get("port", "/dev/ttyUSB0"), source, "bus.port"),
                                baud=baud)
 

@@ -62,7 +62,7 @@ def test_sync_read_replies_follow_each_other_and_delay_fault_applies_once(timeli
 def test_parse_ids():
     assert server_module.parse_ids("1-3,7") == [1, 2, 3, 7]
     assert server_module.parse_ids("5") == [5]
-    for bad in ("3-1", "x", "1-300", ""):
+    for bad in ("3-1", "x", "1-300", "", "1,1", "1-3,2"):
         with pytest.raises(InputError):
             server_module.parse_ids(bad)
 
@@ -71,9 +71,11 @@ def test_main_rejects_bad_arguments(capsys):
     assert server_module.main(["--ids", "12"]) == 2
     assert server_module.main(["--fault", "drop=1"]) == 2
     assert server_module.main(["--nope"]) == 2
+    assert server_module.main(["--baud", "0"]) == 2  # not the configuration's, silently
     assert server_module.main(["--baud", "4500000"]) == 2  # a servo rate the SDK refuses
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 4 and all(line.startswith("styler fake-bus: ") for line in err)
+    assert len(err) == 5 and all(line.startswith("styler fake-bus: ") for line in err)
+    assert err[-2].startswith("styler fake-bus: --baud: 0 is not one of ")
     assert err[-1] == ("styler fake-bus: --baud: 4500000 is not one of 9600, 57600, 115200, "
                        "1000000, 2000000, 3000000, 4000000")
 

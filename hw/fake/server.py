@@ -25,7 +25,7 @@ import tty
 from typing import TextIO
 
 from hw import protocol as p
-from hw.config import BAUD_RATES, load_config
+from hw.config import BAUD_RATES, check_baud, load_config
 from hw.fake.bus import FakeBus, describe
 from hw.fake.faults import parse_faults
 from hw.realtime import ask_realtime
@@ -85,6 +85,9 @@ def parse_ids(text: str) -> list[int]:
         if not 0 <= first <= last <= p.MAX_ID:
             raise InputError(f"{part!r}: IDs must be 0..{p.MAX_ID}, low to high", source="--ids")
         ids.extend(range(first, last + 1))
+    if len(set(ids)) < len(ids):
+        again = sorted({i for i in ids if ids.count(i) > 1})
+        raise InputError(f"ID {again[0]} is given twice", source="--ids")
     return ids
 
 
@@ -203,7 +206,9 @@ def main(argv: list[str] | None = None) -> int:
         ids = parse_ids(args.ids) if args.ids is not None else list(config.ids)
         faults = parse_faults(args.fault)
         t0 = time.perf_counter()
-        bus = FakeBus(config, ids, baud=args.baud or config.bus.baud, faults=faults, start=0.0,
+        check_baud(args.baud)
+        bus = FakeBus(config, ids, baud=config.bus.baud if args.baud is None else args.baud,
+                      faults=faults, start=0.0,
                       seed=args.seed)
         log = open(args.log, "w", encoding="utf-8") if args.log else None  # noqa: SIM115
     except _ArgumentError as e:

@@ -16,7 +16,7 @@ from typing import TextIO
 import numpy as np
 
 from hw.bus import BusError, check_free
-from hw.config import BAUD_RATES, MAX_ID, load_config, watchdog_warning
+from hw.config import MAX_ID, check_baud, load_config, watchdog_warning
 from hw.stream import Progress, Refused, StreamResult
 from styler.errors import InputError
 from styler.library.prepare import Prepared
@@ -103,9 +103,7 @@ def check_hw_options(port: str | None, baud: int | None = None, config: str | No
     the port exists, may be opened and no other process has it, the baud rate and the log's
     folder; returns the port."""
     arm = load_config(config)
-    if baud is not None and baud not in BAUD_RATES:
-        raise InputError(f"{baud} is not one of {', '.join(map(str, BAUD_RATES))}",
-                         source="--baud")
+    check_baud(baud)
     path = port or arm.bus.port
     where = path if port else f"{path} (the [bus] port of {config or 'hw/arm9.toml'})"
     try:
@@ -182,7 +180,8 @@ def run_scan(port: str, baud: int | None = None, config: str | None = None,
 
     out = out or sys.stdout
     arm = load_config(config)
-    baud = baud or arm.bus.baud
+    check_baud(baud)
+    baud = arm.bus.baud if baud is None else baud
     wanted = parse_ids(ids) if ids else None
     entries = scan(port, baud, wanted, config=arm)
     print(f"{port} at {baud} bps:", file=out)

@@ -585,9 +585,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_matrix(args: argparse.Namespace) -> int:
-    _output(args.output)
-    if args.workers < 1:
-        raise InputError(f"must be at least 1, got {args.workers}", source="--workers")
+    _output(args.output, "-o", (".md",))
+    most = 4 * (os.cpu_count() or 1)
+    if not 1 <= args.workers <= most:
+        raise InputError(f"must be 1 to {most} (4 per core), got {args.workers}",
+                         source="--workers")
     bar = _progress_bar("checking", " cells")  # before the imports: they take seconds too
 
     def progress(done: int, total: int) -> None:
