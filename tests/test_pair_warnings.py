@@ -38,6 +38,16 @@ def test_a_good_pair_gives_no_warning():
                          files=["wave_normal.csv", "wave_sad.csv"]) == []
 
 
+def test_one_take_given_as_both_says_it_changes_nothing():
+    take = swing([0.0, 0.6, 1.2, 1.8])
+    again = Trajectory(take.times.copy(), take.positions.copy())
+    found = pair_warnings(take, again, name="x", files=("a.csv", "a.csv"))
+    assert found == ["the neutral and the emotional take are the same motion (a.csv): the "
+                     "emotion learned from them changes nothing"]
+    slower = take.replace(times=take.times * 1.3)
+    assert not any("same motion" in w for w in pair_warnings(take, slower, name="x"))
+
+
 def test_the_other_arm_moving_says_use_side_left():
     takes = still(), still(4.0)
     others = swing(KEYS), swing([1.25 * k for k in KEYS])

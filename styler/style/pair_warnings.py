@@ -76,6 +76,10 @@ def pair_warnings(neutral: Trajectory, emotional: Trajectory, *, name: str = "",
     """
     arm = arm or load_arm()
     takes = (neutral, emotional)
+    if same_take(neutral, emotional):
+        return [f"the neutral and the emotional take are the same motion"
+                f"{' (' + files[0] + ')' if files[0] and files[0] == files[1] else ''}: "
+                "the emotion learned from them changes nothing"]
     found = []
     if others is not None and all(o is not None for o in others):
         found.append(wrong_arm(takes, others, side, arm))
@@ -83,6 +87,12 @@ def pair_warnings(neutral: Trajectory, emotional: Trajectory, *, name: str = "",
         found += different_actions(neutral, emotional, segmentation or Segmentation(), arm)
     found += swapped(neutral, emotional, name, files)
     return [w for w in found if w]
+
+
+def same_take(a: Trajectory, b: Trajectory) -> bool:
+    """Whether two takes are one motion (the same file given twice, say)."""
+    return (a.times.shape == b.times.shape and a.positions.shape == b.positions.shape
+            and np.array_equal(a.times, b.times) and np.array_equal(a.positions, b.positions))
 
 
 def path_length(take: Trajectory, arm: Arm) -> float:
