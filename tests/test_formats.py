@@ -51,6 +51,12 @@ def test_csv_header_and_column_order(tmp_path):
     assert traj.positions[0, JOINTS.index("wrist_dev")] == 0.0
 
 
+def test_a_csv_with_a_byte_order_mark_reads_as_without():
+    text = "time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1" + ",0.1" * 9 + "\n"
+    assert np.array_equal(trajectory_from_csv("\ufeff" + text).positions,
+                          trajectory_from_csv(text).positions)
+
+
 @pytest.mark.parametrize(
     ("text", "match"),
     [
@@ -59,7 +65,10 @@ def test_csv_header_and_column_order(tmp_path):
         ("time,knee\n0,1\n", "knee"),
         ("time," + ",".join(JOINTS[:-1]) + "\n0" + ",0" * 8 + "\n1" + ",0" * 8 + "\n",
          "wrist_dev"),
-        ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,x" + ",0" * 8 + "\n", "line 3"),
+        ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,x" + ",0" * 8 + "\n",
+         "line 3, column 'sternum_flex': 'x' is not a number"),
+        ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1" + ",0" * 8 + ",\n",
+         "line 3, column 'wrist_dev': '' is not a number"),
         ("time," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n0" + ",0" * 9 + "\n", "increase"),
         # the last row cut short (was StopIteration); the line counts comments too
         ("# c\ntime," + ",".join(JOINTS) + "\n0" + ",0" * 9 + "\n1,0.5\n", "line 4: 2 values"),
@@ -74,13 +83,19 @@ def test_bad_csv(text, match):
 
 def test_bad_json(tmp_path):
     doc = trajectory_to_dict(swing())
+    ragged = [*doc["positions"][:2], doc["positions"][2][:5], *doc["positions"][3:]]
     for change, field in [({"format": "x"}, "format"), ({"version": 9}, "version"),
-                          ({"joints": ["a"] * 9}, "joints")]:
+                          ({"joints": ["a"] * 9}, "joints"), ({"times": ["x"]}, "times"),
+                          ({"positions": ragged}, "positions"),
+                          ({"joints": list(JOINTS[:-1])}, "joints")]:
         p = tmp_path / "t.json"
         p.write_text(json.dumps({**doc, **change}))
         with pytest.raises(InputError) as e:
             read_trajectory(p)
         assert e.value.source == str(p) and e.value.field == field
+    (tmp_path / "t.json").write_text(json.dumps({k: v for k, v in doc.items() if k != "times"}))
+    with pytest.raises(InputError, match="times: missing"):  # not "must be numbers"
+        read_trajectory(tmp_path / "t.json")
     (tmp_path / "broken.json").write_text("{")
     with pytest.raises(InputError, match="JSON"):
         read_trajectory(tmp_path / "broken.json")

@@ -159,12 +159,18 @@ def trajectory_to_dict(traj: Trajectory) -> dict[str, Any]:
 def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
     """A trajectory from its JSON document; columns are reordered to the model's joint order."""
     joints = required(doc, "joints", source)
-    try:
-        positions = np.asarray(required(doc, "positions", source), dtype=float)
-        times = np.asarray(required(doc, "times", source), dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("times and positions must be numbers", source=source,
-                         field="positions") from None
+    if not isinstance(joints, list) or not all(isinstance(j, str) for j in joints):
+        raise InputError("must be a list of joint names", source=source, field="joints")
+    _check_names(joints, source, "joints")
+    raw = {k: required(doc, k, source) for k in ("times", "positions")}
+    arrays = {}
+    for key, value in raw.items():
+        try:
+            arrays[key] = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            rows = "numbers" if key == "times" else "rows of numbers, all as long"
+            raise InputError(f"must be {rows}", source=source, field=key) from None
+    times, positions = arrays["times"], arrays["positions"]
     if positions.ndim != 2 or positions.shape[1] != len(joints):
         raise InputError(f"each row must have {len(joints)} values, one per joint",
                          source=source, field="positions")
@@ -178,6 +184,12 @@ def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
 
 
 def _reorder(names: list[str], values: np.ndarray, source: str, field: str) -> np.ndarray:
+    _check_names(names, source, field)
+    return values[:, [names.index(j) for j in JOINTS]]
+
+
+def _check_names(names: list[str], source: str, field: str) -> None:
+    """Every joint of the model, once, and no other name."""
     missing = [j for j in JOINTS if j not in names]
     unknown = [j for j in names if j not in JOINTS]
     if unknown:
@@ -187,7 +199,6 @@ def _reorder(names: list[str], values: np.ndarray, source: str, field: str) -> n
         raise InputError(f"missing joint {missing[0]!r}", source=source, field=field)
     if len(set(names)) != len(names):
         raise InputError("a joint appears twice", source=source, field=field)
-    return values[:, [names.index(j) for j in JOINTS]]
 
 
 def trajectory_to_csv(traj: Trajectory, f: io.TextIOBase) -> None:
@@ -198,8 +209,17 @@ def trajectory_to_csv(traj: Trajectory, f: io.TextIOBase) -> None:
         w.writerow([f"{t:.9g}", *(f"{v:.9g}" for v in row)])
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def trajectory_from_csv(text: str, source: str = "") -> Trajectory:
     """A trajectory from CSV text with header `time,<the 9 joint names>`."""
+    text = text.removeprefix("\ufeff")  # a byte-order mark, as spreadsheets write
     numbered = [(k, ln) for k, ln in enumerate(text.splitlines(), start=1)
                 if ln.strip() and not ln.lstrip().startswith("#")]
     if not numbered:
@@ -215,8 +235,10 @@ def trajectory_from_csv(text: str, source: str = "") -> Trajectory:
                              source=source)
         try:
             values.append([float(v) for v in row])
-        except ValueError as e:
-            raise InputError(f"line {line}: {e}", source=source) from None
+        except ValueError:
+            k, v = next((k, v) for k, v in enumerate(row) if not _is_number(v))
+            raise InputError(f"line {line}, column {header[k]!r}: {v.strip()!r} is not a "
+                             "number", source=source) from None
     data = np.array(values, dtype=float).reshape(len(values), len(header))
     positions = _reorder(header[1:], data[:, 1:], source, "header")
     try:
