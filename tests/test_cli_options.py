@@ -499,6 +499,17 @@ def test_boundaries_beyond_the_motion_name_the_option_and_the_motion(tmp_path, c
     assert err.endswith(" s, the span of knock\n") and list(tmp_path.iterdir()) == []
 
 
+def test_side_on_takes_that_are_not_bvh_is_said_to_do_nothing(tmp_path, capsys):
+    motion = keyed_motion([{}, {"elbow_flex": 0.5}, {}], [0.0, 0.5, 1.0])
+    n = write_trajectory(motion, tmp_path / "n.csv")
+    e = write_trajectory(motion.replace(times=motion.times * 1.3), tmp_path / "e.csv")
+    code, _, err = run_cli(["learn", n, e, "--side", "left", "-o", tmp_path / "t.json"], capsys)
+    assert code == 0 and err == (f"styler: warning: --side applies to BVH captures only; {n} "
+                                 "is not one (its joint angles are read as they are)\n")
+    code, _, err = run_cli(["learn", n, e, "-o", tmp_path / "t.json"], capsys)
+    assert code == 0 and err == ""
+
+
 def test_tune_takes_an_emotion_by_name_as_every_command_does(tmp_path, capsys):
     """`styler tune angry ...` reads the library's angry (a file path works too); neutral,
     the identity, has nothing to tune."""

@@ -214,6 +214,11 @@ def cmd_learn(args: argparse.Namespace) -> int:
     if len(sides) != n_pairs:
         raise InputError(f"names {len(sides)} arms for {n_pairs} "
                          f"pair{'s' if n_pairs != 1 else ''}", field="--side")
+    ignored = [f for k, f in enumerate(files) if sides[k // 2] != "right"
+               and Path(f).suffix.lower() != ".bvh"]
+    if ignored:  # a trajectory file holds the arm's joints already: no arm to choose
+        print(f"styler: warning: --side applies to BVH captures only; {ignored[0]} is not "
+              "one (its joint angles are read as they are)", file=sys.stderr)
     if n_pairs > 1 and (args.boundaries_neutral is not None
                         or args.boundaries_emotional is not None):
         raise InputError("--boundaries-neutral/--boundaries-emotional need a single pair",

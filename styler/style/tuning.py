@@ -105,7 +105,8 @@ def tune(transform: Transform, *, tempo: float = 1.0,
     limit = max_lean()
     if not (np.isfinite(lean) and abs(lean) <= limit):
         raise InputError(f"lean must be an angle within ±{limit:g} rad "
-                         f"({math.degrees(limit):.0f}deg), not {lean:g}", field="lean")
+                         f"({math.degrees(limit):.0f}deg), not {lean:g} rad "
+                         f"({math.degrees(lean):.0f}deg)", field="lean")
     e = transform.speed_emotional
     speed_e = SpeedTemplate(e.rho / tempo, e.rate, e.path_length)
     amp = {c: float(before.get(c, 1.0)) * gains[c] for c in CATEGORIES}
