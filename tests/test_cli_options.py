@@ -107,6 +107,7 @@ def bad_options(tmp: Path, port: str):
         (["build-emotions", "--data", tmp / "none"], "--data", "does not exist"),
         (["build-emotions", "--data", tmp, "-o", tmp / "none"], "-o", "does not exist"),
         (["matrix", "-o", tmp], "-o", "is a folder, not a file"),
+        (["apply", "angry", "knock", "-o", ""], "-o", "is empty: name a file"),
     ]
 
 

@@ -134,6 +134,8 @@ def _output(path: str | None, option: str = "-o", suffixes: Sequence[str] = ()) 
     if path is None:
         return
     p = Path(path)
+    if not str(path).strip():
+        raise InputError("is empty: name a file", source=option)
     if p.is_dir():
         raise InputError("is a folder, not a file", source=option, field=str(path))
     if suffixes and p.suffix.lower() not in suffixes:

@@ -39,6 +39,8 @@ def check_output(path: str | Path, option: str | None = None) -> Path:
     any permission bits); for commands to check before their work, not after it."""
     p = Path(path)
     where = {"source": option, "field": str(path)} if option else {"source": str(path)}
+    if not str(path).strip():
+        raise InputError("is empty: name a file", source=option or "output")
     if p.is_dir():
         raise InputError("is a folder, not a file", **where)
     if not p.parent.exists():
