@@ -197,9 +197,14 @@ def test_the_matrix_workers_leave_ctrl_c_to_the_parent(tmp_path, monkeypatch):
         return feasibility.Cell(gesture, emotion, intensity, "ok")
 
     monkeypatch.setattr(feasibility, "cell", cell)
-    cells = feasibility.matrix(intensities=(1.0,))
+    # as in a terminal (a background job, as CI may run this, starts with SIGINT ignored)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        cells = feasibility.matrix(intensities=(1.0,))
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the parent's
+    finally:
+        signal.signal(signal.SIGINT, before)
     assert set(log.read_text().split()) == {"True"} and len(log.read_text().split()) == len(cells)
-    assert signal.getsignal(signal.SIGINT) is not signal.SIG_IGN  # the parent's own is kept
 
 
 def test_only_regular_files_are_read_as_gestures_or_emotions(tmp_path):
