@@ -100,6 +100,8 @@ def bad_options(tmp: Path, port: str):
          "at least one joint"),
         (["matrix", "-o", tmp / "no" / "library.md"], "-o", "does not exist"),
         (["servos", "scan", "--port", port, "--baud", "0"], "--baud", "0 is not one"),
+        (["play", "angry", "knock", "--hw", "--port", port, "--rate", "100",
+          "--control-rate", "50"], "--rate", "--control-rate by another name"),
         (["matrix", "--workers", "0"], "--workers", "must be 1 to"),
         (["matrix", "--workers", "100000"], "--workers", "(4 per core), got 100000"),
         (["matrix", "-o", tmp / "library.txt"], "-o", "cannot write .txt; use .md"),
@@ -508,6 +510,15 @@ def test_side_on_takes_that_are_not_bvh_is_said_to_do_nothing(tmp_path, capsys):
     assert code == 0 and err == (f"styler: warning: --side applies to BVH captures only; {n} "
                                  "is not one (its joint angles are read as they are)\n")
     code, _, err = run_cli(["learn", n, e, "-o", tmp_path / "t.json"], capsys)
+    assert code == 0 and err == ""
+
+
+def test_plot_side_without_a_bvh_reference_is_said_to_do_nothing(tmp_path, capsys):
+    code, _, err = run_cli(["plot", "angry", "knock", "-o", tmp_path / "p.png", "--side",
+                            "left"], capsys)
+    assert code == 0 and err == ("styler: warning: --side applies to a BVH --reference only; "
+                                 "none is given\n")
+    code, _, err = run_cli(["plot", "angry", "knock", "-o", tmp_path / "p.png"], capsys)
     assert code == 0 and err == ""
 
 

@@ -359,6 +359,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
     if unknown:
         raise InputError(f"unknown joint {unknown[0]!r}; use {', '.join(JOINTS)}",
                          source="--joints")
+    if args.side != "right" and (not args.reference
+                                 or Path(args.reference).suffix.lower() != ".bvh"):
+        print("styler: warning: --side applies to a BVH --reference only; "
+              + (f"{args.reference} is not one" if args.reference else "none is given"),
+              file=sys.stderr)
     neutral, blend, styled = _styled(args)
     reference = read_trajectory(args.reference, side=args.side) if args.reference else None
     torque = None
@@ -488,6 +493,9 @@ def cmd_play(args: argparse.Namespace) -> int:
                          field="play")
     # every option is checked here, before anything is styled, checked or simulated
     _only_with(args, SIM_ONLY if args.hw else HW_ONLY, "--sim" if args.hw else "--hw")
+    given = {a.partition("=")[0] for a in args.argv}
+    if args.hw and {"--rate", "--control-rate"} <= given:  # one option by two names
+        raise InputError("is --control-rate by another name: give one of them", source="--rate")
     limits = _limits(args)
     if args.hw:  # style and check here, stream in hw/ (it refuses what failed the check)
         from hw.stream import check_stream_rate
