@@ -357,8 +357,7 @@ class _Streamer:
                 self.log.flush()
             except OSError as e:  # a full disk: the motion stops, as on any fault
                 name, self.log = getattr(self.log, "name", "the log"), None
-                raise _Stop(fault or _Fault("log", f"{name}: cannot write the log "
-                                            f"({e.strerror or e})")) from None
+                raise _Stop(fault or _Fault("log", unwritable_log(name, e))) from None
         if fault is not None:
             raise _Stop(fault)
         if self.progress is not None:
@@ -376,6 +375,12 @@ class _Streamer:
         jitter = np.abs(np.diff(starts) - np.diff(np.array(self.scheduled)))
         return (span, (len(starts) - 1) / span if span > 0 else 0.0,
                 float(np.percentile(jitter, 50)), float(np.percentile(jitter, 99)))
+
+
+def unwritable_log(name: str, error: OSError) -> str:
+    """What a log that could not be written (a full disk) says, naming it: one wording for
+    `play --hw` and both of the performer's backends."""
+    return f"{name}: cannot write the log ({error.strerror or error})"
 
 
 def _names(bus: Bus, ids) -> str:

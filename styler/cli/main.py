@@ -133,17 +133,12 @@ def _output(path: str | None, option: str = "-o", suffixes: Sequence[str] = ()) 
     """Check an output file before any work: its extension, and that it can be written."""
     if path is None:
         return
-    p = Path(path)
-    if not str(path).strip():
-        raise InputError("is empty: name a file", source=option)
-    if p.is_dir():
-        raise InputError("is a folder, not a file", source=option, field=str(path))
+    from styler.motion.files import check_output
+
+    p = check_output(path, option)  # empty, a folder, no such folder, not writable
     if suffixes and p.suffix.lower() not in suffixes:
         raise InputError(f"cannot write {p.suffix or 'a file without an extension'}; use "
                          f"{' or '.join(suffixes)}", source=option, field=str(path))
-    from styler.motion.files import check_output
-
-    check_output(path, option)
 
 
 def _not_an_input(path: str | None, inputs: Iterable[str], option: str = "-o") -> None:
@@ -900,23 +895,22 @@ def _add_check_args(p: argparse.ArgumentParser) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `styler` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv  # accepted anywhere on the line
     try:
-        return _run(argv)
+        return _run([a for a in argv if a != "--debug"], debug)
     except KeyboardInterrupt:  # also while the modules load and the options are parsed
         print("styler: interrupted", file=sys.stderr)
         return 130
     except RuntimeError as e:  # MuJoCo refuses its own import on a MUJOCO_GL it does not know
-        if "--debug" in (sys.argv[1:] if argv is None else argv) or "MUJOCO_GL" not in str(e):
+        if debug or "MUJOCO_GL" not in str(e):
             raise
         print(f"styler: error: MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: not an OpenGL "
               "backend MuJoCo knows; use egl, osmesa or glfw, or leave it unset", file=sys.stderr)
         return 2
 
 
-def _run(argv: Sequence[str] | None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    debug = "--debug" in argv  # accepted anywhere on the line
-    argv = [a for a in argv if a != "--debug"]
+def _run(argv: list[str], debug: bool) -> int:
     if argv[:1] == ["fake-bus"]:  # the emulator parses its own options (and --help)
         from hw.fake.server import main as fake_bus
 

@@ -176,7 +176,7 @@ def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
     if positions.ndim != 2 or positions.shape[1] != len(joints):
         raise InputError(f"each row must have {len(joints)} values, one per joint",
                          source=source, field="positions")
-    positions = _reorder(list(joints), positions, source, "joints")
+    positions = _in_model_order(joints, positions)  # the names were checked above
     try:
         metadata = doc.get("metadata")
         return Trajectory(times, positions, boundaries=doc.get("boundaries"),
@@ -187,6 +187,11 @@ def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
 
 def _reorder(names: list[str], values: np.ndarray, source: str, field: str) -> np.ndarray:
     _check_names(names, source, field)
+    return _in_model_order(names, values)
+
+
+def _in_model_order(names: list[str], values: np.ndarray) -> np.ndarray:
+    """The columns of `values`, named `names` (checked), in the model's joint order."""
     return values[:, [names.index(j) for j in JOINTS]]
 
 

@@ -31,6 +31,7 @@ from hw.stream import (
     _state_message,
     _Supervisor,
     stop_after_fault,
+    unwritable_log,
 )
 from styler.robot.arm import Arm, load_arm
 
@@ -136,8 +137,8 @@ class SimBackend:
             try:
                 _write_log(self._log, wall, self.ticks, tick, self._goal, pose)
             except OSError as e:
-                raise BackendFault("log", f"{_unwritable(self)}: cannot write the log "
-                                   f"({e.strerror or e}); {self.safe_stop()}", "hold") from None
+                raise BackendFault("log", f"{unwritable_log(_unwritable(self), e)}; "
+                                   f"{self.safe_stop()}", "hold") from None
         self.ticks += 1
         return Feedback(pose)
 
@@ -196,8 +197,7 @@ class HwBackend:
                 _write_log(self._log, wall, self.ticks, tick, sent, reading.ticks, reading.ok,
                            reading.comm)
             except OSError as e:  # a full disk: a fault like any other, in the safe state
-                self._fail(_Fault("log", f"{_unwritable(self)}: cannot write the log "
-                                  f"({e.strerror or e})"))
+                self._fail(_Fault("log", unwritable_log(_unwritable(self), e)))
         self.ticks += 1
         _, fault = sup.feed(reading, sent)
         pose = np.where(reading.ok, self.config.to_radians(reading.ticks), np.nan)

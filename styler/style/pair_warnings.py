@@ -91,8 +91,7 @@ def pair_warnings(neutral: Trajectory, emotional: Trajectory, *, name: str = "",
 
 def same_take(a: Trajectory, b: Trajectory) -> bool:
     """Whether two takes are one motion (the same file given twice, say)."""
-    return (a.times.shape == b.times.shape and a.positions.shape == b.positions.shape
-            and np.array_equal(a.times, b.times) and np.array_equal(a.positions, b.positions))
+    return np.array_equal(a.times, b.times) and np.array_equal(a.positions, b.positions)
 
 
 def path_length(take: Trajectory, arm: Arm) -> float:
