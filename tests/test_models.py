@@ -1,7 +1,9 @@
-"""The MJCF model agrees with the servo registry and is read in radians."""
+"""The MJCF model agrees with the servo registry (`models/servos.toml`), every figure of which
+names its source, and is read in radians."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import xml.etree.ElementTree as ET
 
@@ -9,8 +11,9 @@ import mujoco
 import numpy as np
 import pytest
 
+from styler.resources import data_dir
 from styler.robot.arm import JOINTS, load_arm
-from styler.robot.servos import PWM_LIMIT, SERVOS, TICKS_PER_TURN
+from styler.robot.servos import PWM_LIMIT, SERVOS, TICKS_PER_TURN, Servo, read_registry
 
 REL = 1e-3
 
@@ -144,3 +147,20 @@ def test_rest_pose_inside_ranges(spec_and_model):
     arm, _, _ = spec_and_model
     rest = arm.rest_pose()
     assert np.all(rest >= arm.lower) and np.all(rest <= arm.upper)
+
+
+def test_every_servo_figure_names_its_source():
+    fields = {f.name for f in dataclasses.fields(Servo)} - {"name", "sources"}
+    for s in SERVOS.values():
+        named = [f.strip() for k, _ in s.sources for f in k.split(",")]
+        assert sorted(named) == sorted(fields), s.name
+        assert all(text and "{" not in text for _, text in s.sources), s.name
+
+
+def test_a_registry_file_with_a_figure_left_unsourced_is_refused(tmp_path):
+    text = (data_dir("models") / "servos.toml").read_text()
+    unsourced = text.replace('"friction" = "estimate"\n', "", 1)
+    assert unsourced != text
+    (tmp_path / "servos.toml").write_text(unsourced)
+    with pytest.raises(ValueError, match="XM540-W270"):
+        read_registry(tmp_path / "servos.toml")

@@ -1,4 +1,5 @@
-"""The servo registry: the only place servo numbers live.
+"""The servo registry: each Dynamixel model's figures, read from `models/servos.toml`, the only
+place servo numbers live.
 
 The MJCF actuator classes (`models/arm9.xml`), the physics check, the hardware layer and the fake
 bus read these values, or are checked against them by a test. Every figure names its source.
@@ -6,18 +7,13 @@ bus read these values, or are checked against them by a test. Every figure names
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import tomllib
 from dataclasses import dataclass
+from pathlib import Path
 
-TICKS_PER_TURN = 4096
-"""X-series position resolution: 4096 ticks per turn (0.088 deg per tick)."""
-
-PWM_LIMIT = 885
-"""X-series PWM limit register default (885 = 100 % duty), e-manual control table addr 36."""
-
-EMANUAL = "ROBOTIS e-manual, X-series page for the model (control table and specifications)"
-DOCS = "shared/docs/dynamixel.md (specs at the stated supply voltage)"
-PHYSICS = "shared/docs/physics.md (identified joint-side armature)"
+from styler.resources import data_dir
 
 
 @dataclass(frozen=True)
@@ -33,10 +29,10 @@ class Servo:
     mass: float  # kg
     armature: float  # kg·m², joint-side reflected rotor inertia
     position_p_gain: int  # default Position P Gain register value (addr 84)
-    continuous_fraction: float = 0.2  # continuous torque as a fraction of stall
-    current_unit: float = 2.69e-3  # A per Present Current unit
-    friction: float = 0.03  # N·m, dry friction at the output (estimate)
-    sources: tuple[tuple[str, str], ...] = ()
+    continuous_fraction: float  # continuous torque as a fraction of stall
+    current_unit: float  # A per Present Current unit (0: no current sensing)
+    friction: float  # N·m, dry friction at the output (estimate)
+    sources: tuple[tuple[str, str], ...] = ()  # (fields, where they come from)
 
     @property
     def no_load_speed(self) -> float:
@@ -77,95 +73,31 @@ class Servo:
         return -tau * (1.0 + ratio), tau * (1.0 - ratio)
 
 
-SERVOS: dict[str, Servo] = {
-    s.name: s
-    for s in (
-        Servo(
-            name="XM540-W270",
-            model_number=1120,
-            voltage=12.0,
-            stall_torque=10.6,
-            no_load_speed_rpm=30.0,
-            gear_ratio=272.5,
-            mass=0.165,
-            armature=0.09,
-            position_p_gain=800,
-            sources=(
-                ("model_number, position_p_gain, current_unit", EMANUAL),
-                ("stall_torque, no_load_speed_rpm, gear_ratio, mass", DOCS),
-                ("armature", "estimate: twice the identified XM430-W350 value (larger rotor)"),
-            ),
-        ),
-        Servo(
-            name="XM540-W150",
-            model_number=1130,
-            voltage=12.0,
-            stall_torque=7.3,
-            no_load_speed_rpm=53.0,
-            gear_ratio=152.3,
-            mass=0.165,
-            armature=0.028,
-            position_p_gain=800,
-            sources=(
-                ("model_number, position_p_gain, current_unit, stall_torque, "
-                 "no_load_speed_rpm, gear_ratio, mass", EMANUAL + " (not in shared/docs)"),
-                ("armature", "estimate: the XM540-W270 value scaled by the gear ratio squared"),
-            ),
-        ),
-        Servo(
-            name="XM430-W350",
-            model_number=1020,
-            voltage=12.0,
-            stall_torque=4.1,
-            no_load_speed_rpm=46.0,
-            gear_ratio=353.5,
-            mass=0.082,
-            armature=0.045,
-            position_p_gain=800,
-            sources=(
-                ("model_number, position_p_gain, current_unit", EMANUAL),
-                ("stall_torque, no_load_speed_rpm, gear_ratio, mass", DOCS),
-                ("armature", PHYSICS + ", identified ROBOTIS OP3 model"),
-            ),
-        ),
-        Servo(
-            name="XL430-W250",
-            model_number=1060,
-            voltage=12.0,
-            stall_torque=1.5,
-            no_load_speed_rpm=61.0,
-            gear_ratio=258.5,
-            mass=0.0572,
-            armature=0.012,
-            position_p_gain=640,
-            current_unit=0.0,  # no current sensing: Present Load in 0.1 % instead
-            friction=0.02,
-            sources=(
-                ("model_number, position_p_gain", EMANUAL),
-                ("stall_torque, no_load_speed_rpm, gear_ratio, mass", DOCS),
-                ("armature", "estimate: the MX-64 value in " + PHYSICS),
-            ),
-        ),
-        Servo(
-            name="XC330-T288",
-            model_number=1220,
-            voltage=12.0,
-            stall_torque=1.0,
-            no_load_speed_rpm=71.0,
-            gear_ratio=288.35,
-            mass=0.023,
-            armature=0.0025,
-            position_p_gain=400,
-            current_unit=1.0e-3,
-            friction=0.01,
-            sources=(
-                ("model_number, position_p_gain, current_unit", EMANUAL),
-                ("stall_torque, no_load_speed_rpm, gear_ratio, mass", DOCS),
-                ("armature", "estimate: the XL330 value in " + PHYSICS + " scaled for its motor"),
-            ),
-        ),
-    )
-}
+def read_registry(path: Path) -> tuple[dict, dict[str, Servo]]:
+    """The X-series constants and the servos of the registry file, each figure with its source."""
+    with open(path, "rb") as f:
+        data = tomllib.load(f)
+    refs = data["references"]
+    fields = {f.name for f in dataclasses.fields(Servo)} - {"name", "sources"}
+    servos = {}
+    for entry in data["servo"]:
+        sources = tuple((k, v.format(**refs)) for k, v in entry.pop("sources").items())
+        named = {f.strip() for k, _ in sources for f in k.split(",")}
+        if set(entry) - {"name"} != fields or named != fields:
+            raise ValueError(f"{path}: servo {entry.get('name')!r} must give, and source, "
+                             f"exactly {', '.join(sorted(fields))}")
+        servos[entry["name"]] = Servo(**entry, sources=sources)
+    return data["x_series"], servos
+
+
+_X_SERIES, SERVOS = read_registry(data_dir("models") / "servos.toml")
+"""Every servo model the arm may use, by name (from `models/servos.toml`)."""
+
+TICKS_PER_TURN: int = _X_SERIES["ticks_per_turn"]
+"""X-series position resolution: 4096 ticks per turn (0.088 deg per tick)."""
+
+PWM_LIMIT: int = _X_SERIES["pwm_limit"]
+"""X-series PWM limit register default (885 = 100 % duty), e-manual control table addr 36."""
 
 SERVO_BY_MODEL_NUMBER: dict[int, Servo] = {s.model_number: s for s in SERVOS.values()}
 
