@@ -87,6 +87,9 @@ def test_bad_json(tmp_path):
     for change, field in [({"format": "x"}, "format"), ({"version": 9}, "version"),
                           ({"joints": ["a"] * 9}, "joints"), ({"times": ["x"]}, "times"),
                           ({"positions": ragged}, "positions"),
+                          ({"times": [True, *doc["times"][1:]]}, "times"),
+                          ({"positions": [[*doc["positions"][0][:8], "0.1"],
+                                          *doc["positions"][1:]]}, "positions"),
                           ({"joints": list(JOINTS[:-1])}, "joints")]:
         p = tmp_path / "t.json"
         p.write_text(json.dumps({**doc, **change}))
@@ -202,6 +205,13 @@ def _edited(doc, path, value):
         (("components", "unknown"), {}, "components", "unknown component 'unknown'"),
         (("name",), "", "name", "non-empty"),
         (("name",), 5, "name", "non-empty"),
+        # JSON true is no number, nor is a number written as a string
+        (("amplitude", "neutral", "elbow"), True, "amplitude.neutral", "number"),
+        (("speed", "duration_ratio"), True, "speed.duration_ratio", "positive number"),
+        (("speed", "neutral", "rate"), "100", "speed.neutral", "rate"),
+        (("speed", "neutral", "rho", 3), True, "speed.neutral", "rho"),
+        (("components", "posture", "elbow_flex"), True, "components.posture", "number"),
+        (("components", "tempo", "ratio"), "0.5", "components.tempo", "number"),
     ],
 )
 def test_every_transform_field_is_checked_not_ignored(path, value, field, words):

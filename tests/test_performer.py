@@ -382,7 +382,10 @@ def test_unknown_names_and_bad_options_queue_nothing(performer):
     for call in (lambda: performer.perform("moonwalk"),
                  lambda: performer.perform("wave", "gleeful"),
                  lambda: performer.perform("wave", when="later"),
-                 lambda: performer.perform("wave", intensity=3.0)):
+                 lambda: performer.perform("wave", intensity=3.0),
+                 lambda: performer.perform("wave", intensity=True),  # not 1: no number
+                 lambda: performer.perform("wave", blend="0.5"),
+                 lambda: performer.set_mood("sad", intensity=True)):
         with pytest.raises(InputError) as e:
             call()
         assert e.value.message
@@ -672,7 +675,7 @@ def test_an_idle_motion_that_cannot_be_planned_is_one_fault_not_a_loop(performer
     assert faults <= 1 and knock.state == "done" and performer.state()["running"]
 
 
-@pytest.mark.parametrize("rate", [1e9, 600.0, 5.0, float("nan"), 0.0])
+@pytest.mark.parametrize("rate", [1e9, 600.0, 5.0, float("nan"), 0.0, "100", True])
 def test_a_goal_rate_no_backend_can_follow_is_refused_at_once(rate):
     from styler.errors import InputError
     from styler.runtime.performer import MIN_RATE

@@ -38,6 +38,24 @@ def test_validation_names_the_field(times, positions, field):
     assert e.value.field == field
 
 
+@pytest.mark.parametrize(
+    ("times", "positions", "field", "words"),
+    [
+        ([0.0, True], np.zeros((2, 9)), "times", "true is not a number"),
+        (["0", "1"], np.zeros((2, 9)), "times", "'0' is not a number"),
+        ([0.0, 1.0], [[False] * 9, [0.0] * 9], "positions", "false is not a number"),
+        ([0.0, 1.0], np.full((2, 9), "0.1"), "positions", "array of strings"),
+    ],
+)
+def test_a_bool_or_a_string_is_no_number(times, positions, field, words):
+    """NumPy reads True as 1 and "0.1" as 0.1: refused instead, naming what was given."""
+    with pytest.raises(InputError, match=words) as e:
+        Trajectory(times, positions)
+    assert e.value.field == field
+    with pytest.raises(InputError, match="boundaries"):
+        Trajectory([0.0, 1.0, 2.0], np.zeros((3, 9)), boundaries=[True])
+
+
 def test_joint_names_must_be_the_models():
     with pytest.raises(InputError, match="joints"):
         Trajectory(np.array([0.0, 1.0]), np.zeros((2, 9)), joints=tuple(reversed(JOINTS)))

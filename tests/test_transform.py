@@ -163,6 +163,9 @@ def test_bad_arguments(slowdown):
     motion = target_motion()
     with pytest.raises(InputError, match="intensity"):
         style(motion, slowdown, MAX_INTENSITY + 0.1)
+    for not_a_number, shown in (("1", "'1'"), (True, "true"), ([1.0], "a list")):
+        with pytest.raises(InputError, match=f"must be a number, not {shown}"):
+            style(motion, slowdown, not_a_number)
     with pytest.raises(InputError, match="part"):
         style(motion, slowdown, parts=("colour",))
     with pytest.raises(InputError, match="speed mode"):

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from styler.errors import InputError
+from styler.motion.numbers import not_a_number
 from styler.motion.trajectory import Trajectory
 from styler.robot.arm import JOINTS
 
@@ -167,6 +168,8 @@ def trajectory_from_dict(doc: dict[str, Any], source: str = "") -> Trajectory:
     raw = {k: required(doc, k, source) for k in ("times", "positions")}
     arrays = {}
     for key, value in raw.items():
+        if isinstance(value, list) and (bad := not_a_number(value)) is not None:
+            raise InputError(f"{bad} is not a number", source=source, field=key)
         try:
             arrays[key] = np.asarray(value, dtype=float)
         except (TypeError, ValueError):

@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 
 from styler.errors import InputError
+from styler.motion.numbers import finite_number, kind
 from styler.motion.trajectory import Trajectory, check_rate, frame_count
 from styler.robot.arm import JOINTS, Arm, load_arm
 
@@ -274,7 +275,7 @@ def key_velocities(spec: GestureSpec) -> np.ndarray:
 
 def _parse(data: Any, arm: Arm, source: str | None) -> GestureSpec:
     if not isinstance(data, Mapping):
-        raise InputError(f"a gesture file holds one JSON object, not {_kind(data)}")
+        raise InputError(f"a gesture file holds one JSON object, not {kind(data)}")
     unknown = [k for k in data if k not in _FIELDS]
     if unknown:
         raise InputError(f"unknown field; valid fields: {', '.join(_FIELDS)}", field=unknown[0])
@@ -299,7 +300,7 @@ def _parse(data: Any, arm: Arm, source: str | None) -> GestureSpec:
         )
     raw_keys = data["keyframes"]
     if not isinstance(raw_keys, list):
-        raise InputError(f"must be a list of keyframes, not {_kind(raw_keys)}", field="keyframes")
+        raise InputError(f"must be a list of keyframes, not {kind(raw_keys)}", field="keyframes")
     keys: list[Keyframe] = []
     previous = arm.rest_pose()
     for i, raw in enumerate(raw_keys):
@@ -310,7 +311,7 @@ def _parse(data: Any, arm: Arm, source: str | None) -> GestureSpec:
     if "boundaries" in data:
         raw_b = data["boundaries"]
         if not isinstance(raw_b, list):
-            raise InputError(f"must be a list of times, not {_kind(raw_b)}", field="boundaries")
+            raise InputError(f"must be a list of times, not {kind(raw_b)}", field="boundaries")
         boundaries = tuple(_number(b, f"boundaries[{i}]") for i, b in enumerate(raw_b))
     return GestureSpec(
         name=name,
@@ -325,7 +326,7 @@ def _parse(data: Any, arm: Arm, source: str | None) -> GestureSpec:
 
 def _keyframe(raw: Any, where: str, previous: np.ndarray, arm: Arm) -> Keyframe:
     if not isinstance(raw, Mapping):
-        raise InputError(f"a keyframe is an object with t and pose, not {_kind(raw)}", field=where)
+        raise InputError(f"a keyframe is an object with t and pose, not {kind(raw)}", field=where)
     unknown = [k for k in raw if k not in _KEY_FIELDS]
     if unknown:
         raise InputError(f"unknown field; valid keyframe fields: {', '.join(_KEY_FIELDS)}",
@@ -336,10 +337,10 @@ def _keyframe(raw: Any, where: str, previous: np.ndarray, arm: Arm) -> Keyframe:
     hold = _number(raw["hold"], f"{where}.hold") if "hold" in raw else None
     anchor = raw.get("anchor", False)
     if not isinstance(anchor, bool):
-        raise InputError(f"must be true or false, not {_kind(anchor)}", field=f"{where}.anchor")
+        raise InputError(f"must be true or false, not {kind(anchor)}", field=f"{where}.anchor")
     marker = raw.get("marker")
     if marker is not None and not (isinstance(marker, str) and marker.strip()):
-        raise InputError(f"must be a non-empty name, not {_kind(marker)}",
+        raise InputError(f"must be a non-empty name, not {kind(marker)}",
                          field=f"{where}.marker")
     if "pose" in raw and "deg" in raw:
         raise InputError("give either 'pose' (radians) or 'deg' (degrees), not both", field=where)
@@ -359,7 +360,7 @@ def _pose(raw: Any, where: str, previous: np.ndarray, arm: Arm, degrees: bool) -
         return arm.rest_pose()
     if not isinstance(raw, Mapping):
         what = "a mapping joint → degrees" if degrees else '"rest" or a mapping joint → radians'
-        raise InputError(f"a pose is {what}, not {_kind(raw)}", field=where)
+        raise InputError(f"a pose is {what}, not {kind(raw)}", field=where)
     pose = previous.copy()
     for joint, value in raw.items():
         item = f"{where}.{joint}"
@@ -450,8 +451,8 @@ def _check_spec(spec: GestureSpec, arm: Arm) -> None:
 
 
 def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"must be a finite number, not {_kind(value)}", field=where)
+    if not finite_number(value):
+        raise InputError(f"must be a finite number, not {kind(value)}", field=where)
     return float(value)
 
 
@@ -466,13 +467,4 @@ def _text(value: Any, where: str) -> str:
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
-
-def _kind(value: Any) -> str:
-    if isinstance(value, str):
-        return repr(value) if len(value) <= 20 else "a string"
-    if isinstance(value, bool) or value is None:
-        return json.dumps(value)
-    if isinstance(value, int | float):
-        return repr(value)
-    return {dict: "an object", list: "a list"}.get(type(value), type(value).__name__)
 

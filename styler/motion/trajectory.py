@@ -6,13 +6,13 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from numbers import Real
 from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from styler.errors import InputError
+from styler.motion.numbers import finite_number, not_a_number
 from styler.robot.arm import JOINTS
 
 MAX_ABS_ANGLE = 2 * np.pi
@@ -73,23 +73,14 @@ def not_radians(value: float, where: str = "") -> str:
     return f"{value:g}{where} is not a plausible angle in radians (degrees given?)"
 
 
-def _number(v: Any) -> bool:
-    """A finite real number (NumPy's too), not a bool."""
-    return isinstance(v, Real) and not isinstance(v, bool | np.bool_) and bool(np.isfinite(v))
-
-
 def _boundaries(values: Any) -> tuple[float, ...]:
     """Sorted boundary times from a list of numbers, else InputError naming the field."""
     if isinstance(values, str | bytes | Mapping) or not hasattr(values, "__iter__"):
         raise InputError("must be a list of times in seconds", field="boundaries")
     values = list(values)
-    try:
-        bounds = [float(b) for b in values]
-    except (TypeError, ValueError):
-        bounds = []
-    if len(bounds) != len(values) or not all(np.isfinite(bounds)):
+    if not all(finite_number(b) for b in values):
         raise InputError("must be a list of times in seconds", field="boundaries")
-    return tuple(sorted(bounds))
+    return tuple(sorted(float(b) for b in values))
 
 
 def _check_metadata(metadata: Any, start: float, end: float) -> None:
@@ -101,10 +92,10 @@ def _check_metadata(metadata: Any, start: float, end: float) -> None:
     markers, anchored = metadata.get("markers", ()), metadata.get("anchors", ())
     if not isinstance(markers, list | tuple) or not all(
             isinstance(m, list | tuple) and len(m) == 2 and isinstance(m[0], str)
-            and _number(m[1]) for m in markers):
+            and finite_number(m[1]) for m in markers):
         raise InputError("must be a list of [name, time in seconds]", field="metadata.markers")
     if not isinstance(anchored, list | tuple) or not all(
-            isinstance(a, list | tuple) and len(a) == 2 and _number(a[0]) and _number(a[1])
+            isinstance(a, list | tuple) and len(a) == 2 and all(map(finite_number, a))
             and a[0] <= a[1] for a in anchored):
         raise InputError("must be a list of [start, end] in seconds, start <= end",
                          field="metadata.anchors")
@@ -130,6 +121,9 @@ class Trajectory:
     joints: tuple[str, ...] = JOINTS
 
     def __post_init__(self) -> None:
+        for name in ("times", "positions"):
+            if (bad := not_a_number(getattr(self, name))) is not None:
+                raise InputError(f"{bad} is not a number", field=name)
         times = _frozen(self.times)
         positions = _frozen(self.positions)
         if tuple(self.joints) != JOINTS:

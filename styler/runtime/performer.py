@@ -37,6 +37,7 @@ from styler.errors import InputError
 from styler.library import Library
 from styler.library.catalog import NEUTRAL
 from styler.library.prepare import Prepared, prepare
+from styler.motion.numbers import finite_number
 from styler.motion.trajectory import Trajectory
 from styler.motion.transition import (
     at_rest,
@@ -166,9 +167,9 @@ class Performer:
                  arm: Arm | None = None, limits: CheckLimits | None = None,
                  prepare_ahead: bool = True):
         fastest = backend.max_rate
-        if not (isinstance(rate, int | float) and MIN_RATE <= rate <= fastest):  # nan too
+        if not (finite_number(rate) and MIN_RATE <= rate <= fastest):
             raise InputError(f"must be {MIN_RATE:g} to {fastest:g} Hz for the {backend.name} "
-                             f"backend, got {rate:g}", field="rate")
+                             f"backend, got {rate!r}", field="rate")
         self.backend = backend
         self.library = library or Library()
         self.rate = float(rate)
@@ -299,9 +300,9 @@ class Performer:
         nothing. `emotion` None takes the mood when the gesture starts."""
         if when not in WHEN:
             raise InputError(f"unknown policy {when!r}; use {', '.join(WHEN)}", field="when")
-        if not (isinstance(blend, int | float) and math.isfinite(blend) and 0 <= blend <= 5):
+        if not (finite_number(blend) and 0 <= blend <= 5):
             raise InputError(f"must be 0 to 5 s, got {blend!r}", field="blend")
-        if intensity is not None and not (isinstance(intensity, int | float)
+        if intensity is not None and not (finite_number(intensity)
                                           and 0 <= intensity <= MAX_INTENSITY):
             raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
                              field="intensity")
@@ -392,12 +393,12 @@ class Performer:
         motion and applies to the next gesture without its own emotion; `restyle="now"` also
         re-styles the rest of a playing mood-styled gesture."""
         self._ensure_accepting()
-        if not (isinstance(intensity, int | float) and 0 <= intensity <= MAX_INTENSITY):
+        if not (finite_number(intensity) and 0 <= intensity <= MAX_INTENSITY):
             raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
                              field="intensity")
         if emotion is not None:  # a mood every gesture can take (at intensity 1)
             check_intensity(self.library.blend(emotion), intensity)
-        if not (isinstance(ramp, int | float) and 0 <= ramp <= 60):
+        if not (finite_number(ramp) and 0 <= ramp <= 60):
             raise InputError(f"must be 0 to 60 s, got {ramp!r}", field="ramp")
         if restyle not in ("next", "now"):
             raise InputError(f"unknown {restyle!r}; use next or now", field="restyle")

@@ -31,6 +31,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from styler.errors import InputError
+from styler.motion.numbers import is_real, kind
 from styler.motion.trajectory import Trajectory, check_rate
 from styler.robot.arm import CATEGORIES, Arm, load_arm, per_joint
 from styler.style import amplitude, anchors, speed
@@ -193,6 +194,8 @@ class Blend:
 
 
 def _check_intensity(value: float, field: str, what: str = "intensity") -> float:
+    if not is_real(value):
+        raise InputError(f"{what} must be a number, not {kind(value)}", field=field)
     if not np.isfinite(value) or value < 0 or value > MAX_INTENSITY:
         raise InputError(f"{what} {value:.10g} outside [0, {MAX_INTENSITY:g}]", field=field)
     return float(value)

@@ -14,6 +14,7 @@ import numpy as np
 
 from styler.errors import InputError
 from styler.motion.files import read_document, required, write_atomic
+from styler.motion.numbers import finite_number, not_a_number
 from styler.robot.arm import CATEGORIES
 from styler.style.components import REGISTRY
 from styler.style.periods import Segmentation
@@ -83,6 +84,10 @@ def transform_to_dict(t: Transform) -> dict[str, Any]:
 
 def _template(doc: Any, source: str, field: str) -> SpeedTemplate:
     try:
+        if not all(finite_number(doc[k]) for k in ("rate", "path_length")):
+            raise ValueError
+        if not_a_number(doc["rho"]) is not None:
+            raise ValueError
         rho = np.asarray(doc["rho"], dtype=float)
         rate, length = float(doc["rate"]), float(doc["path_length"])
     except (KeyError, TypeError, ValueError):
@@ -110,7 +115,7 @@ def _amplitudes(doc: Any, source: str, field: str) -> dict[str, float]:
     out = {}
     for c in CATEGORIES:
         v = doc.get(c)
-        if not isinstance(v, int | float) or not np.isfinite(v) or v < 0:
+        if not finite_number(v) or v < 0:
             raise InputError(f"{c} must be a number >= 0", source=source, field=field)
         out[c] = float(v)
     return out
@@ -154,7 +159,7 @@ def _derived(key: str, value: Any, derived: Any, source: str) -> None:
     of = ("speed.emotional / speed.neutral" if key == "duration_ratio"
           else "amplitude.emotional / amplitude.neutral")
     for name, v, d in pairs:
-        if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
+        if not (finite_number(v) and v > 0):
             raise InputError("must be a positive number", source=source, field=name)
         if abs(v - d) > 1e-6 * max(1.0, abs(d)):
             raise InputError(f"{v:g} is not {of} ({d:.6g}): it is derived from them, not read "

@@ -18,6 +18,7 @@ from typing import Any, ClassVar, Generic, TypeVar
 import numpy as np
 
 from styler.errors import InputError
+from styler.motion.numbers import finite_number
 from styler.motion.trajectory import MAX_ABS_ANGLE, Trajectory, not_radians
 from styler.robot.arm import CATEGORIES, JOINTS, Arm, per_joint
 from styler.style.pooling import Shrinkage
@@ -210,7 +211,7 @@ def numbers(doc: Any, names: tuple[str, ...], source: str, field: str,
     out = []
     for k in names:
         v = doc.get(k)
-        if not isinstance(v, int | float) or not np.isfinite(v) or (positive and v <= 0):
+        if not finite_number(v) or (positive and v <= 0):
             raise InputError(f"{k} must be a {'positive ' if positive else ''}number",
                              source=source, field=field)
         out.append(float(v))
