@@ -34,6 +34,7 @@ from hw import units
 from hw.bus import Bus, BusError, confirmed, decode_hardware_error
 from hw.config import ArmConfig, load_config
 from styler.errors import InputError
+from styler.motion.numbers import finite_number
 from styler.motion.trajectory import Trajectory
 from styler.motion.transition import at_rest, bridge
 from styler.physics import heat
@@ -85,9 +86,9 @@ overrun and slots are skipped (the fake bus on a busy 2-core machine: 162 Hz ach
 
 def check_stream_rate(rate: float) -> float:
     """`rate` (Hz) if in (0, MAX_STREAM_RATE], else InputError naming "rate"."""
-    if not (math.isfinite(rate) and 0 < rate <= MAX_STREAM_RATE):
+    if not (finite_number(rate) and 0 < rate <= MAX_STREAM_RATE):
         raise InputError(f"must be in (0, {MAX_STREAM_RATE:g}] Hz for the servos, got "
-                         f"{rate:g}", field="rate")
+                         f"{rate!r}", field="rate")
     return rate
 
 
@@ -663,6 +664,7 @@ def play_hw(trajectory: Trajectory, port: str | None = None, *, report: Report |
     """Check (or take the feasible `report` of) a trajectory, open and set up the bus, stream it.
     Raises Refused before touching the bus when the motion is not feasible, BusError when the
     servos are not as configured, InputError for a bad configuration or port."""
+    check_stream_rate(rate)  # before the check, which would name its own control_rate
     config = load_config(config_path)
     trajectory = checked_trajectory(trajectory, rate, report)
     with Bus(config, port, baud) as bus:

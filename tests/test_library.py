@@ -47,6 +47,54 @@ def test_style_check_play_by_name():
         play(prepared, backend="cloud")
 
 
+def _end_speeds(motion) -> tuple[float, float]:
+    """The fastest joint's velocity at the first and at the last frame (one-sided, 2nd order)."""
+    q, dt = motion.positions, motion.times[1] - motion.times[0]
+    return (float(np.abs(-3 * q[0] + 4 * q[1] - q[2]).max() / (2 * dt)),
+            float(np.abs(3 * q[-1] - 4 * q[-2] + q[-3]).max() / (2 * dt)))
+
+
+def test_what_is_played_starts_and_ends_at_rest():
+    """Sharpening the detail leaves a styled offer moving at its ends (0.3 rad/s), where the
+    servos hold still before and after it: the prepared motion is eased to rest there."""
+    lib = Library()
+    assert max(_end_speeds(lib.gesture("offer"))) < 0.01
+    assert min(_end_speeds(lib.style("offer", "angry"))) > 0.1  # what this test is about
+    prepared = lib.check("offer", "angry")
+    assert prepared.feasible and max(_end_speeds(prepared.playable)) < 1e-6
+    styled = lib.style("offer", "angry")
+    assert np.allclose(prepared.playable.positions[[0, -1]], styled.positions[[0, -1]])
+
+
+def test_api_arguments_of_the_wrong_kind_are_named_not_tracebacks(tmp_path):
+    lib = Library()
+    prepared = lib.check("knock", "sad")
+    for call, field, words in [
+        (lambda: lib.gesture(None), "gesture", "not null"),
+        (lambda: lib.gesture(3), "gesture", "not 3"),
+        (lambda: lib.emotion(None), "emotion", "not null"),
+        (lambda: lib.style("knock", 3), "emotion", "not 3"),
+        (lambda: lib.check("knock", fix="no"), "fix", "True or False"),
+        (lambda: Library(gesture_dirs=[tmp_path / "none"]), "gesture_dirs", "not a folder"),
+        (lambda: play(lib.gesture("knock")), "prepared", "checked before it plays"),
+        (lambda: play(prepared, "sim", bogus=1), "bogus", "no option 'bogus'"),
+        (lambda: play(prepared, "hw", rate=float("nan")), "rate", "Hz for the servos"),
+    ]:
+        with pytest.raises(InputError, match=words) as e:
+            call()
+        assert e.value.field == field
+
+
+def test_a_folder_given_as_one_path_is_one_folder_and_a_trajectory_its_own_gesture(tmp_path):
+    (tmp_path / "swing.json").write_text((data_dir("trajectories") / "gestures" / "wave.json")
+                                         .read_text())
+    lib = Library(gesture_dirs=str(tmp_path))  # not a folder per character
+    assert lib.gesture_dirs == (tmp_path,) and lib.gesture_names()[0] == "swing"
+    knock = lib.gesture("knock")
+    assert np.array_equal(lib.style(knock, "angry").positions,
+                          lib.style("knock", "angry").positions)
+
+
 def test_user_folders_come_first(tmp_path):
     gestures = tmp_path / "g"
     gestures.mkdir()

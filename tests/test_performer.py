@@ -385,7 +385,9 @@ def test_unknown_names_and_bad_options_queue_nothing(performer):
                  lambda: performer.perform("wave", intensity=3.0),
                  lambda: performer.perform("wave", intensity=True),  # not 1: no number
                  lambda: performer.perform("wave", blend="0.5"),
-                 lambda: performer.set_mood("sad", intensity=True)):
+                 lambda: performer.set_mood("sad", intensity=True),
+                 lambda: performer.perform(None),
+                 lambda: performer.perform("knock", 3)):
         with pytest.raises(InputError) as e:
             call()
         assert e.value.message
@@ -675,6 +677,15 @@ def test_an_idle_motion_that_cannot_be_planned_is_one_fault_not_a_loop(performer
     assert faults <= 1 and knock.state == "done" and performer.state()["running"]
 
 
+@pytest.mark.parametrize("lead", [float("nan"), "x", -1.0, 0.0, 5.0])
+def test_a_lead_out_of_range_is_refused_at_once(lead):
+    from styler.errors import InputError
+
+    with pytest.raises(InputError, match="at most 1 s") as e:
+        Performer(SimBackend(), lead=lead)
+    assert e.value.field == "lead"
+
+
 @pytest.mark.parametrize("rate", [1e9, 600.0, 5.0, float("nan"), 0.0, "100", True])
 def test_a_goal_rate_no_backend_can_follow_is_refused_at_once(rate):
     from styler.errors import InputError
@@ -935,3 +946,81 @@ def test_a_restyle_with_no_entry_goes_on_as_styled(quiet, monkeypatch):
     assert kept["restyled"] is False and "no entry" in kept["reason"]
     assert quiet.state()["playing"] == wave.id
     assert wave.wait(WAIT) == "done"
+
+
+def test_leaving_the_with_block_mid_gesture_stops_smoothly_and_ends_every_handle(tmp_path):
+    """An exception (or the block's end) while a knock moves fast: close() decelerates to a
+    hold before the safe state (the goals would otherwise freeze at full speed), and every
+    handle ends, so a `wait()` returns."""
+    log = tmp_path / "goals.jsonl"
+    with pytest.raises(KeyboardInterrupt), Performer(SimBackend(log=log),
+                                                     prepare_ahead=False) as p:
+        events = p.subscribe()
+        knock = p.perform("knock", "angry")
+        queued = p.perform("wave")
+        next_event(events, "marker", knock.id)  # in the middle of the knocking, moving fast
+        raise KeyboardInterrupt
+    assert knock.state == queued.state == "cancelled"
+    assert queued.wait(timeout=0) == "cancelled" and queued.reason == "the performer closed"
+    state = p.state()
+    assert not state["running"] and state["stopped_by"] == "close"
+    assert state["safe_state"] and "closed" in state["ended"]
+    ticks, q = goals(log)
+    dt = 1.0 / p.rate
+    v = np.diff(q, axis=0) / (np.diff(ticks)[:, None] * dt)
+    a = np.diff(v, axis=0) / dt
+    assert np.abs(v[-1]).max() < 0.01  # rad/s: at rest before the loop ended
+    assert np.abs(a[-round(2 * STOP_TIME * p.rate):]).max() < 80.0  # rad/s², no dead stop
+    assert p.close().startswith("stopped smoothly")  # said again, nothing done twice
+
+
+def test_a_performer_starts_once():
+    from styler.errors import InputError
+
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as p:
+        with pytest.raises(InputError, match="already started"):
+            p.start()
+        assert p.state()["running"]  # the first start's loop goes on untouched
+    with pytest.raises(InputError, match="ended"):
+        p.start()
+    never = Performer(SimBackend(), prepare_ahead=False)
+    assert never.estop() == "not started: no servo was driven"
+    with pytest.raises(InputError, match="ended"):  # an estop before the start holds
+        never.start()
+    assert not never.state()["running"]
+
+
+def test_cancel_takes_a_handle_or_its_id(quiet):
+    from styler.errors import InputError
+
+    wave = quiet.perform("wave")
+    bow = quiet.perform("bow")
+    quiet.cancel(bow.id)
+    assert bow.wait(WAIT) == "cancelled"
+    for bad in (3, None):
+        with pytest.raises(InputError, match="performance or its id"):
+            quiet.cancel(bad)
+    with pytest.raises(InputError, match="no performance 'p99'"):
+        quiet.cancel("p99")
+    assert wave.state in ("queued", "playing")
+
+
+def test_a_file_that_ends_moving_comes_to_rest_without_a_jump(tmp_path):
+    """A user's motion whose elbow still moves at 1.8 rad/s in its last frame: the goals do
+    not stop dead after it (a step to 0 in one tick is 180 rad/s²); it is eased to rest."""
+    from styler.motion.files import write_trajectory
+    from styler.motion.trajectory import Trajectory
+
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.zeros((101, 9))
+    q[:, 5] = 0.3 + 0.9 * t**2
+    write_trajectory(Trajectory(t, q), tmp_path / "ends_moving.csv")
+    log = tmp_path / "goals.jsonl"
+    with Performer(SimBackend(log=log), idle=False, prepare_ahead=False) as p:
+        swing = p.perform(str(tmp_path / "ends_moving.csv"))
+        assert swing.wait(WAIT) == "done"
+    ticks, goal = goals(log)
+    dt = 1.0 / p.rate
+    v = np.diff(goal, axis=0) / (np.diff(ticks)[:, None] * dt)
+    assert np.abs(v).max() > 1.5  # it did move fast
+    assert np.abs(np.diff(v, axis=0) / dt).max() < 80.0  # rad/s²

@@ -1,5 +1,6 @@
-"""Transitions (styler.motion.transition): quintic bridges join states without a jump, and a
-braked bridge leaves a fast motion without leaving the ranges."""
+"""Transitions (styler.motion.transition): quintic bridges join states without a jump, a
+braked bridge leaves a fast motion without leaving the ranges, and a motion to play is eased to
+rest at its ends."""
 
 from __future__ import annotations
 
@@ -7,11 +8,15 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from styler.motion.trajectory import Trajectory
 from styler.motion.transition import (
+    EASE,
+    REST_SPEED,
     at_rest,
     braked_bridge,
     bridge,
     bridge_duration,
+    eased_to_rest,
     evaluate,
     quintic_coefficients,
     smooth_stop,
@@ -117,3 +122,46 @@ def test_a_smooth_stop_toward_an_edge_stops_short_of_it(k, speed, duration):
     v = np.diff(stop.positions[:, k]) / np.diff(stop.times)
     assert np.all(v >= -1e-9)  # it never turns back
     assert abs(v[-1]) < 0.2 * speed  # and comes to rest
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-2.0, 2.0), min_size=2, max_size=2), st.floats(0.4, 3.0),
+       st.booleans())
+def test_a_motion_eased_to_rest_keeps_its_ends_periods_and_middle(speeds, duration, periods):
+    """A motion that starts at speed v0 and ends at v1 (per joint): eased, its first and last
+    step are 0, its first and last pose and every period boundary are where they were, and
+    nothing farther than EASE from an end moves."""
+    t = np.linspace(0.0, duration, round(duration * RATE) + 1)
+    k = np.arange(9)
+    v0, v1 = speeds[0] * np.cos(k), speeds[1] * np.sin(k + 1)
+    q = (0.3 * np.sin(k + 2 * t[:, None]) + np.outer(t, v0)
+         + np.outer(t**2, (v1 - v0) / (2 * duration)))
+    inner = (float(t[len(t) // 3]), float(t[2 * len(t) // 3])) if periods else None
+    motion = Trajectory(t, q, boundaries=inner)
+    eased = eased_to_rest(motion)
+    e, dt = eased.positions, 1.0 / RATE
+    start = (-3 * e[0] + 4 * e[1] - e[2]) / (2 * dt)
+    end = (3 * e[-1] - 4 * e[-2] + e[-3]) / (2 * dt)
+    was = (np.abs(-3 * q[0] + 4 * q[1] - q[2]).max() / (2 * dt),
+           np.abs(3 * q[-1] - 4 * q[-2] + q[-3]).max() / (2 * dt))
+    for v, before in zip((start, end), was, strict=True):  # at rest, to 2nd order
+        assert np.abs(v).max() < (1e-9 if before > REST_SPEED else REST_SPEED)
+    assert np.allclose(eased.positions[[0, -1]], q[[0, -1]], atol=1e-12)
+    far = (t - t[0] > EASE) & (t[-1] - t > EASE)
+    assert np.allclose(eased.positions[far], q[far], atol=1e-12)
+    for b in inner or ():
+        i = int(np.argmin(np.abs(t - b)))
+        assert np.allclose(eased.positions[i], q[i], atol=1e-12)
+    # the ease adds at most 6·v/width of acceleration (|h''| <= 6 for h(s) = s(1 - s)^3)
+    moving = max(was)
+    width = min(EASE, duration / 2, *([duration / 3 - dt] if periods else []))
+    kink = np.abs(np.diff(e, 2, axis=0)).max() / dt**2
+    assert kink < np.abs(np.diff(q, 2, axis=0)).max() / dt**2 + 7 * moving / width
+
+
+def test_a_motion_at_rest_at_both_ends_is_not_eased():
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.outer(0.5 - 0.5 * np.cos(2 * np.pi * t), np.ones(9))  # still at both ends
+    motion = Trajectory(t, q)
+    assert np.abs(np.diff(q[:2], axis=0)).max() * RATE > REST_SPEED  # its first step is not 0
+    assert eased_to_rest(motion) is motion  # yet it starts at rest, accelerating

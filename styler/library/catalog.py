@@ -13,14 +13,19 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from styler.errors import InputError
 from styler.library.emotions import RECIPES
 from styler.motion.files import read_trajectory
+from styler.motion.numbers import kind
 from styler.motion.trajectory import Trajectory
 from styler.resources import emotions_dir, gestures_dir
 from styler.style.transform import Blend, Transform, parse_blend
 from styler.style.transform_file import read_transform
+
+if TYPE_CHECKING:
+    from styler.library.prepare import Prepared
 
 NEUTRAL = "neutral"
 """The identity emotion."""
@@ -65,6 +70,17 @@ class Library:
     builtin: bool = True
     files: bool = True
 
+    def __post_init__(self) -> None:
+        for name in ("gesture_dirs", "emotion_dirs"):
+            dirs = getattr(self, name)
+            if isinstance(dirs, str | Path):  # one folder, not its characters
+                dirs = (dirs,)
+            folders = tuple(Path(d) for d in dirs)
+            missing = [str(d) for d in folders if not d.is_dir()]
+            if missing:
+                raise InputError("not a folder", source=missing[0], field=name)
+            object.__setattr__(self, name, folders)
+
     def _dirs(self, user: Sequence[Path], builtin: Path) -> list[Path]:
         return [Path(d) for d in user] + ([builtin] if self.builtin else [])
 
@@ -77,8 +93,11 @@ class Library:
         names = _names(self._dirs(self.emotion_dirs, emotions_dir()), ("*.json",))
         return [NEUTRAL, *(n for n in names if n != Path(RECIPES).stem)]
 
-    def gesture(self, name: str) -> Trajectory:
-        """A neutral gesture by name or file path (compiled gestures are cached)."""
+    def gesture(self, name: str | Trajectory) -> Trajectory:
+        """A neutral gesture by name or file path (compiled gestures are cached); a Trajectory
+        is its own gesture."""
+        if isinstance(name, Trajectory):
+            return name
         path = self._find(name, self._dirs(self.gesture_dirs, gestures_dir()),
                           (".json", ".csv"), "gesture", self.gesture_names)
         return _load_gesture_file(str(path), path.stat().st_mtime)
@@ -87,15 +106,17 @@ class Library:
         """An emotion transform by name or file path; None for `neutral`."""
         if name == NEUTRAL:
             return None
+        _check_name(name, "emotion")
         path = self._find(name, self._dirs(self.emotion_dirs, emotions_dir()), (".json",),
                           "emotion", self.emotion_names)
         return _load_emotion_file(str(path), path.stat().st_mtime)
 
     def blend(self, spec: str) -> Blend:
         """An emotion or blend such as `angry@0.6+tired@0.4` (names or transform files)."""
+        _check_name(spec, "emotion")
         return parse_blend(spec, self.emotion)
 
-    def style(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0,
+    def style(self, gesture: str | Trajectory, emotion: str = NEUTRAL, intensity: float = 1.0,
               **options) -> Trajectory:
         """The gesture styled with an emotion or blend (`angry@0.6+tired@0.4`); options go to
         `styler.style.transform.style` (parts, speed_mode, rate, method, components)."""
@@ -103,18 +124,21 @@ class Library:
 
         return style(self.gesture(gesture), self.blend(emotion), intensity, **options)
 
-    def check(self, gesture: str, emotion: str = NEUTRAL, intensity: float = 1.0, *,
-              fix: bool = False, **options):
+    def check(self, gesture: str | Trajectory, emotion: str = NEUTRAL, intensity: float = 1.0,
+              *, fix: bool = False, **options) -> Prepared:
         """Style and check in MuJoCo: a `styler.library.prepare.Prepared` (report, playable)."""
         from styler.library.prepare import prepare
 
+        if not isinstance(fix, bool):
+            raise InputError(f"must be True or False, not {kind(fix)}", field="fix")
         return prepare(self.gesture(gesture), self.blend(emotion), intensity, fix=fix,
                        **options)
 
-    def _find(self, name, dirs, suffixes, kind, names) -> Path:
+    def _find(self, name, dirs, suffixes, what, names) -> Path:
+        _check_name(name, what)
         if _is_path(name) and not self.files:
-            raise InputError(f"a file path is not taken here, only a {kind} name: "
-                             f"{', '.join(names()) or 'none'}", field=kind)
+            raise InputError(f"a file path is not taken here, only a {what} name: "
+                             f"{', '.join(names()) or 'none'}", field=what)
         if _is_path(name):
             path = Path(name)
             if not path.exists():
@@ -126,8 +150,17 @@ class Library:
             for s in suffixes:
                 if (d / f"{name}{s}").exists():
                     return d / f"{name}{s}"
-        raise InputError(f"unknown {kind} {name!r}; known: {', '.join(names()) or 'none'}",
-                         field=kind)
+        raise InputError(f"unknown {what} {name!r}; known: {', '.join(names()) or 'none'}",
+                         field=what)
+
+
+def _check_name(name: object, what: str) -> None:
+    """InputError unless `name` is a string (a name, a file path or a blend)."""
+    if not isinstance(name, str):
+        extra = " or a Trajectory" if what == "gesture" else ""
+        article = "an" if what[0] in "aeiou" else "a"
+        raise InputError(f"must be {article} {what} name or a file path{extra}, not {kind(name)}",
+                         field=what)
 
 
 def _names(dirs: Sequence[Path], patterns: Sequence[str]) -> list[str]:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from styler.library.repair import RepairResult, repair
 from styler.motion.trajectory import Trajectory
+from styler.motion.transition import eased_to_rest
 from styler.physics.check import DEFAULT_LIMITS, CheckLimits, Report, check
 from styler.robot.arm import Arm, load_arm
 from styler.style.speed import SpeedMode
@@ -22,7 +23,7 @@ class Prepared:
     """A styled gesture with its physics check (and the repair, if one was asked for)."""
 
     neutral: Trajectory
-    styled: Trajectory  # as styled, before any repair
+    styled: Trajectory  # as styled (its ends at rest), before any repair
     report: Report  # the check of `playable` if there is one, else of `styled`
     repair: RepairResult | None
     emotion: str
@@ -64,14 +65,16 @@ def prepare(
     arm: Arm | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> Prepared:
-    """Style `neutral`, check it, and with `fix` repair it (slow-down, else lower intensity).
+    """Style `neutral`, bring its ends to rest where they move (`eased_to_rest`: the servos
+    hold still before and after it), check it, and with `fix` repair it (slow-down, else lower
+    intensity).
 
     `progress` is called with the number of repair checks run so far."""
     arm = arm or load_arm()
 
-    def styled_at(x: float) -> Trajectory:
-        return style(neutral, emotion, x, parts=parts, speed_mode=speed_mode, method=method,
-                     components=components, arm=arm)
+    def styled_at(x: float) -> Trajectory:  # to play, a motion starts and ends at rest
+        return eased_to_rest(style(neutral, emotion, x, parts=parts, speed_mode=speed_mode,
+                                   method=method, components=components, arm=arm))
 
     styled = styled_at(intensity)
     report = check(styled, arm, limits=limits)

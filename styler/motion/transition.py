@@ -3,6 +3,10 @@ a motion starts, so that entering, cutting in and stopping never jump in positio
 
 A quintic per joint matches position, velocity and acceleration at both ends (C² joins). Its
 duration is the shortest (at least a minimum) for which no joint exceeds its speed limit.
+
+A motion to play must itself start and end at rest, since the servos hold still before and
+after it: `eased_to_rest` brings a motion that does not (a styled one whose detail was sharpened,
+a file that ends moving) to rest at its ends, over the last EASE s, keeping its endpoints.
 """
 
 from __future__ import annotations
@@ -24,6 +28,13 @@ EDGE = 0.01
 
 LONGEST = 30.0
 """Longest bridge, s: beyond it a speed limit is not met by waiting."""
+
+REST_SPEED = 0.02
+"""rad/s: a motion whose first (last) step is slower than this on every joint is at rest."""
+
+EASE = 0.25
+"""s over which `eased_to_rest` brings a moving end to rest (less in a short motion, and never
+past its first or last period boundary)."""
 
 
 def quintic_coefficients(start: np.ndarray, end: np.ndarray, duration: float) -> np.ndarray:
@@ -134,3 +145,47 @@ def state_at(samples: np.ndarray, k: int, rate: float) -> np.ndarray:
         j = 1 if k == 0 else n - 1
         v = (samples[j] - samples[j - 1]) / dt
     return np.stack([q, v, a])
+
+
+def _ease(s: np.ndarray) -> np.ndarray:
+    """s(1 − s)³ on [0, 1] and 0 beyond: slope 1 at 0; value, slope and curvature 0 at 1."""
+    s = np.clip(s, 0.0, 1.0)
+    return s * (1.0 - s) ** 3
+
+
+def _speed_at_start(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The velocity at the first frame, one-sided to second order (the first step alone
+    would read a start from rest at acceleration a as a speed of a·dt/2)."""
+    return (-3.0 * q[0] + 4.0 * q[1] - q[2]) / (t[2] - t[0])
+
+
+def _start_eased(t: np.ndarray, q: np.ndarray, width: float) -> np.ndarray:
+    """The correction that cancels the velocity at the first frame (as `_speed_at_start`
+    reads it) and is 0, flat and straight from `width` s on."""
+    shape = width * _ease((t - t[0]) / width)
+    return -np.outer(shape, _speed_at_start(t, q) / _speed_at_start(t, shape))
+
+
+def eased_to_rest(motion: Trajectory, window: float = EASE) -> Trajectory:
+    """`motion` starting and ending at rest: an end faster than REST_SPEED on some joint gets
+    a correction that cancels its velocity and fades out (value, speed and acceleration)
+    within `window` s. The first and last pose, every period boundary and everything farther
+    than `window` from an end stay as they were; a motion at rest at both ends is returned as
+    is."""
+    t, q = motion.times, motion.positions
+    if len(t) < 4:
+        return motion
+    back = t[-1] - t[::-1]  # the end, read backwards, is a start
+    fast = [np.abs(_speed_at_start(t, q)).max() > REST_SPEED,
+            np.abs(_speed_at_start(back, q[::-1])).max() > REST_SPEED]
+    if not any(fast):
+        return motion
+    inner = motion.boundaries or ()
+    span = min(window, 0.5 * motion.duration)
+    correction = np.zeros_like(q)
+    if fast[0]:
+        correction += _start_eased(t, q, min(span, inner[0] - t[0]) if inner else span)
+    if fast[1]:
+        width = min(span, t[-1] - inner[-1]) if inner else span
+        correction += _start_eased(back, q[::-1], width)[::-1]
+    return motion.replace(positions=q + correction)

@@ -37,7 +37,7 @@ from styler.errors import InputError
 from styler.library import Library
 from styler.library.catalog import NEUTRAL
 from styler.library.prepare import Prepared, prepare
-from styler.motion.numbers import finite_number
+from styler.motion.numbers import finite_number, kind
 from styler.motion.trajectory import Trajectory
 from styler.motion.transition import (
     at_rest,
@@ -66,6 +66,9 @@ HORIZON = 0.6
 
 STOP_TIME = 0.5
 """s of a smooth stop's deceleration."""
+
+STOP_WAIT = 2.0
+"""s `settle` waits for the smooth stop to be reported before it applies the safe state."""
 
 STOP_WITHIN = 2.0
 """s ahead a stop may start at most, when the loop keeps getting to its splice first (a
@@ -170,6 +173,8 @@ class Performer:
         if not (finite_number(rate) and MIN_RATE <= rate <= fastest):
             raise InputError(f"must be {MIN_RATE:g} to {fastest:g} Hz for the {backend.name} "
                              f"backend, got {rate!r}", field="rate")
+        if not (finite_number(lead) and 0 < lead <= 1):
+            raise InputError(f"must be more than 0 and at most 1 s, got {lead!r}", field="lead")
         self.backend = backend
         self.library = library or Library()
         self.rate = float(rate)
@@ -210,7 +215,9 @@ class Performer:
         self._closed = False  # the event dispatcher runs until close()
         self._refusing = ""  # why new motion is refused while the rest stops (refuse_new)
         self._fault: BackendFault | None = None
-        self._estopped_in: str | None = None  # after an estop: the safe state it left
+        self._estopped_in: str | None = None  # after an estop or close: the safe state left
+        self._stopped_by = "estop"  # which of the two
+        self._final = ""  # close's sentence, said again by a second close
         self._pose = np.full(len(JOINTS), np.nan)
         self._velocity = np.zeros(len(JOINTS))
         # per-joint heat (styler.physics.heat) the next check starts from: the arm has rested
@@ -229,7 +236,13 @@ class Performer:
 
     def start(self) -> Performer:
         """Start the loop's process, which opens the backend (from a rested arm: its present
-        pose); the backend's errors are raised here."""
+        pose); the backend's errors are raised here. A performer starts once (InputError
+        after that: make a new one)."""
+        if self._control is not None or self._closed or self._estopped_in is not None:
+            ended = self._closed or self._estopped_in is not None
+            raise InputError("this performer has " + ("ended; make a new one to move again"
+                             if ended else "already started (a performer starts once)"),
+                             field="performer")
         self._control = Loop(self.backend, self.rate, self.arm.lower, self.arm.upper)
         present = self._control.start()
         self._hold = np.clip(present, self.arm.lower, self.arm.upper)
@@ -258,8 +271,39 @@ class Performer:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def close(self) -> None:
-        """End the loop (the arm holds its last goal) and release the backend."""
+    def settle(self, reason: str = "the performer closed") -> str:
+        """End the performer safely: decelerate smoothly to a hold (about STOP_TIME s, waited
+        for up to STOP_WAIT s), then the backend's safe state; what was queued or played
+        ends cancelled with `reason`. Returns one sentence: how it stopped and the state the
+        arm was left in (after an estop or a fault, the state that left)."""
+        state = self.state()
+        if not state["running"]:
+            if state["stopped_by"] == "estop":
+                return f"the performer had ended: emergency stop; {state['safe_state']}"
+            return f"the performer had ended: {state['fault'] or 'not started'}"
+        self.refuse_new(reason)
+        stopped = threading.Event()
+        q = self.subscribe()
+        waiter = threading.Thread(target=_wait_for, args=(q, "stopped", stopped), daemon=True)
+        waiter.start()
+        with contextlib.suppress(InputError):  # a fault may end it meanwhile
+            self._stop(reason)
+        stopped.wait(STOP_WAIT)
+        self.unsubscribe(q)
+        q.put(None)
+        smooth = "stopped smoothly" if stopped.is_set() else "stop not confirmed"
+        return f"{smooth}; {self._safe_state('close', reason)}"
+
+    def close(self) -> str:
+        """`settle` (a smooth stop, then the safe state), end the loop and release the
+        backend; every handle has ended (`wait` returns). Returns `settle`'s sentence."""
+        if self._closed:
+            return self._final
+        self._final = (self.settle() if self._control is not None
+                       else "not started: no servo was driven")
+        with self._lock:
+            for handle in self._unfinished():
+                self._end(handle, "cancelled", "the performer closed")
         self._running = False
         self._closed = True
         self._wake.set()
@@ -270,6 +314,7 @@ class Performer:
                 thread.join(timeout=5.0)
         if self._control is not None:
             self._control.join(5.0)
+        return self._final
 
     @property
     def loop_priority(self) -> str:
@@ -298,6 +343,9 @@ class Performer:
         """Style, check and schedule a gesture; returns its handle at once (queued, or refused
         with the reason). Unknown names, a bad blend or option raise InputError and queue
         nothing. `emotion` None takes the mood when the gesture starts."""
+        if not isinstance(gesture, str):
+            raise InputError(f"must be a gesture name or a file path, not {kind(gesture)}",
+                             field="gesture")
         if when not in WHEN:
             raise InputError(f"unknown policy {when!r}; use {', '.join(WHEN)}", field="when")
         if not (finite_number(blend) and 0 <= blend <= 5):
@@ -355,12 +403,17 @@ class Performer:
         self._wake.set()
         return handle
 
-    def cancel(self, handle: Performance) -> None:
-        """Drop a queued performance, or stop the playing one smoothly. One committed to the
-        plan but not begun is taken out of it (what was committed after it is queued again,
-        in order); one whose entry is already on its way to the loop stops smoothly as it
-        starts."""
+    def cancel(self, handle: Performance | str) -> None:
+        """Drop a queued performance (its handle or id), or stop the playing one smoothly.
+        One committed to the plan but not begun is taken out of it (what was committed after
+        it is queued again, in order); one whose entry is already on its way to the loop
+        stops smoothly as it starts."""
         self._ensure_running()
+        if not isinstance(handle, Performance):
+            if not isinstance(handle, str):
+                raise InputError(f"must be a performance or its id, not {kind(handle)}",
+                                 field="id")
+            handle = self.performance(handle)
         with self._lock:
             if handle in self._pending and handle.reason == "restyled":
                 self._drop_restyling(handle)  # playing, its rest being re-styled: drop that
@@ -417,31 +470,42 @@ class Performer:
     def stop(self) -> None:
         """Decelerate smoothly to a hold (about STOP_TIME s) and clear the queue; idle
         resumes with the next gesture."""
+        self._stop("stopped")
+
+    def _stop(self, reason: str) -> None:
         self._ensure_running()
         with self._lock:
             while self._pending:
-                self._end(self._pending.popleft(), "cancelled", "stopped")
+                self._end(self._pending.popleft(), "cancelled", reason)
             self._idle_paused = True
-        self._stop_motion("stopped")
+        self._stop_motion(reason)
 
     def estop(self) -> str:
         """The backend's safe state at once (hold or torque off); the performer ends and
         refuses every later command with the reason (`state()` says "stopped_by": "estop" and
         the "safe_state"). Always obeyed: once ended, the safe state is applied again."""
+        return self._safe_state("estop", "emergency stop")
+
+    def _safe_state(self, by: str, reason: str) -> str:
+        """The backend's safe state at once; the performer ends, stopped by `by` ("estop" or
+        "close"), what was unfinished cancelled with `reason`."""
         with self._lock:
             self._running = False
             self._estops += 1
             number = self._estops
         state = "safe state unknown: the control loop has gone"
-        if self._control is not None and self._control.send("estop", number):
+        if self._control is None:
+            state = "not started: no servo was driven"
+        elif self._control.send("estop", number):
             state = self._estop_answer(number)
         with self._lock:
             for handle in self._unfinished():
-                self._end(handle, "cancelled", "emergency stop")
+                self._end(handle, "cancelled", reason)
             self._plan.clear()
             self._pending.clear()
             self._estopped_in = state
-            self._emit("stopped", None, state=state, emergency=True)
+            self._stopped_by = by
+            self._emit("stopped", None, state=state, emergency=by == "estop")
         return state
 
     def _estop_answer(self, number: int) -> str:
@@ -512,7 +576,7 @@ class Performer:
         if self._fault is not None:
             by, safe = "fault", self._fault.safe_state
         elif self._estopped_in is not None:
-            by, safe = "estop", self._estopped_in
+            by, safe = self._stopped_by, self._estopped_in
         else:
             by = safe = None
         return {"stopped_by": by, "safe_state": safe,
@@ -540,6 +604,9 @@ class Performer:
         """Why the performer does not run, and how to go on: one line."""
         if self._fault is not None:
             return self._fault.message
+        if self._estopped_in is not None and self._stopped_by == "close":
+            return (f"the performer was closed ({self._estopped_in}); make a new one to move "
+                    "again")
         if self._estopped_in is not None:
             return (f"stopped by an emergency stop ({self._estopped_in}); start the performer "
                     "again (restart styler serve) to resume")
@@ -1320,3 +1387,11 @@ def _why(report: Report) -> str:
 
 
 __all__ = ["FINAL", "Mood", "Performance", "Performer", "Segment", "markers"]
+
+
+def _wait_for(q: queue.SimpleQueue, kind: str, done: threading.Event) -> None:
+    """Set `done` when an event of `kind` arrives on `q` (None ends the wait)."""
+    while (event := q.get()) is not None:
+        if event["event"] == kind:
+            done.set()
+            return

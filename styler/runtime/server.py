@@ -47,8 +47,6 @@ from styler.runtime.performance import WHEN, Performance
 from styler.runtime.performer import Performer
 
 HOST, PORT = "127.0.0.1", 8765
-STOP_WAIT = 2.0
-"""s a shutdown waits for the smooth stop before putting the arm in its safe state."""
 
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
@@ -353,7 +351,7 @@ def serve(performer: Performer, host: str = HOST, port: int = PORT, *,
         try:
             server.run(sockets=[sock])
         finally:
-            final = _settle(performer)
+            final = performer.settle("the server is shutting down")
             performer.unsubscribe(faults)
             faults.put(None)
             performer.close()
@@ -372,34 +370,6 @@ def _backend_text(performer: Performer) -> str:
     if backend.name == "hw":
         return f"hw on {backend.port or backend.config.bus.port}"
     return "sim (MuJoCo in real time)"
-
-
-def _settle(performer: Performer) -> str:
-    """The arm at the end of serving: decelerated to a hold, then the backend's safe state;
-    after a fault, the state the fault left it in. One sentence."""
-    state = performer.state()
-    if not state["running"]:
-        if state["stopped_by"] == "estop":
-            return f"the performer had ended: emergency stop; {state['safe_state']}"
-        return f"the performer had ended: {state['fault'] or 'not started'}"
-    done = threading.Event()
-    q = performer.subscribe()
-    waiter = threading.Thread(target=_wait_for, args=(q, "stopped", done), daemon=True)
-    waiter.start()
-    with contextlib.suppress(InputError):
-        performer.stop()
-    done.wait(STOP_WAIT)
-    performer.unsubscribe(q)
-    q.put(None)
-    smooth = "stopped smoothly" if done.is_set() else "stop not confirmed"
-    return f"{smooth}; {performer.estop()}"
-
-
-def _wait_for(q, kind: str, done: threading.Event) -> None:
-    while (event := q.get()) is not None:
-        if event["event"] == kind:
-            done.set()
-            return
 
 
 def _report_faults(q, err: TextIO) -> None:
