@@ -287,7 +287,7 @@ def test_corrupt_fault_breaks_every_reply():
 
 
 @pytest.mark.parametrize("spec", ["drop=2", "drop=x@1", "overload=300@1", "corrupt=2",
-                                  "delay=-1", "jam=1", "corrupt", "drop=1@nan"])
+                                  "delay=-1", "delay=1e9", "jam=1", "corrupt", "drop=1@nan"])
 def test_bad_fault_specs(spec):
     with pytest.raises(InputError):
         parse_faults([spec])

@@ -211,6 +211,8 @@ Frame Time: 0.1
          "Frame Time: 0.1\nabc\n", "not a number"),
         ("HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n}\nMOTION\nFrames: 1\n"
          "Frame Time: -1\n0\n", "frame time"),
+        ("HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 2 Xposition Xrotation\n}\nMOTION\n"
+         "Frames: 2\nFrame Time: 0.1\n1e9 0\n0 1e300\n", "frame 1, A Xrotation: 1e+300°"),
     ],
 )
 def test_malformed_files_name_the_file(tmp_path, text, words):

@@ -666,6 +666,9 @@ def test_bad_requests_name_the_choices_and_queue_nothing(served, gestures):
         assert set(doc) <= {"error", "field"} and "\n" not in doc["error"], doc
         for w in words:
             assert w in doc["error"], (body, doc)
+    for body in ({"gesture": gestures["binary"]}, {"gesture": "/no/such/gesture.json"}):
+        code, doc = served.post("/perform", body)  # a file's problem, and which field gave it
+        assert code == 400 and doc["field"] == "gesture", doc
     code, doc = served.post("/perform", raw=b'{"gesture": "wave",')
     assert code == 400 and "not valid JSON" in doc["error"]
     code, doc = served.post("/mood", {"emotion": "grumpy"})

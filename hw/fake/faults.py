@@ -5,7 +5,7 @@
     overload=ID@T   servo ID reports an overload T s after its torque is first enabled
                     (Hardware Error Status 0x20; torque off when Shutdown selects it)
     corrupt=P       each status packet has one byte flipped with probability P (0..1)
-    delay=MS        the replies to every instruction start MS milliseconds later
+    delay=MS        the replies to every instruction start MS milliseconds later (0 to 1000)
 """
 
 from __future__ import annotations
@@ -16,6 +16,9 @@ from dataclasses import dataclass
 from styler.errors import InputError
 
 MAX_ID = 252
+
+MAX_DELAY_MS = 1000.0
+"""Longest reply delay, ms: the SDK waits far less for a reply (tens of ms)."""
 
 
 @dataclass(frozen=True)
@@ -54,8 +57,10 @@ def parse_faults(specs: list[str], source: str = "--fault") -> Faults:
                 raise InputError(f"{spec!r}: probability must be in 0..1", source=source)
         elif kind == "delay":
             ms = _number(value, spec, source)
-            if ms < 0:
-                raise InputError(f"{spec!r}: delay must be ≥ 0 ms", source=source)
+            if not 0 <= ms <= MAX_DELAY_MS:
+                raise InputError(f"{spec!r}: delay must be 0 to {MAX_DELAY_MS:g} ms (beyond, "
+                                 "every reply comes after the client has given up)",
+                                 source=source)
             delay = ms / 1000.0
         else:
             raise InputError(f"{spec!r}: unknown fault {kind!r} (drop, overload, corrupt, delay)",

@@ -212,13 +212,13 @@ def main(argv: list[str] | None = None) -> int:
                       seed=args.seed)
         log = open(args.log, "w", encoding="utf-8") if args.log else None  # noqa: SIM115
     except _ArgumentError as e:
-        print(f"styler fake-bus: {e}", file=sys.stderr)
+        print(f"styler: error: {e}", file=sys.stderr)
         return 2
     except InputError as e:
-        print(f"styler fake-bus: {e.message}", file=sys.stderr)
+        print(f"styler: {e.message}", file=sys.stderr)
         return 2
     except OSError as e:
-        print(f"styler fake-bus: {args.log}: {e.strerror or e}", file=sys.stderr)
+        print(f"styler: {args.log}: {e.strerror or e}", file=sys.stderr)
         return 2
 
     server = Server(bus, log, t0)

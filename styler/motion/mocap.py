@@ -60,6 +60,10 @@ from styler.robot.arm import Arm, load_arm
 Side = Literal["right", "left"]
 END_SUFFIX = "/End"
 
+MAX_ROTATION = 1e5
+"""Degrees: a rotation channel beyond this (almost 280 turns, even unwrapped) is a broken
+file."""
+
 
 @dataclass(frozen=True, eq=False)
 class Bvh:
@@ -205,6 +209,7 @@ def parse_bvh(text: str, source: str = "") -> Bvh:
         raise tokens.error(f"unexpected {tokens.peek()!r} after the hierarchy")
     width = sum(map(len, channels))
     frame_time, motion = _motion(lines[split + 1 :], split + 2, width, source)
+    _check_rotations(motion, names, channels, source)
     offset_array = np.array(offsets, dtype=float).reshape(-1, 3)
     for a in (offset_array, motion):
         a.setflags(write=False)
@@ -256,6 +261,22 @@ def _motion(lines: list[str], first_line: int, width: int,
         bad = int(np.argmax(~np.isfinite(values))) // max(width, 1)
         raise InputError(f"frame {bad}: non-finite value", source=source, field="MOTION")
     return frame_time, values.reshape(frames, width)
+
+
+def _check_rotations(motion: np.ndarray, names: list[str], channels: list[tuple[str, ...]],
+                     source: str) -> None:
+    """InputError naming the first rotation beyond ±MAX_ROTATION degrees (its sine and cosine
+    would be noise: a one-frame spike)."""
+    rotation = np.array([c.endswith("rotation") for cs in channels for c in cs], dtype=bool)
+    wild = np.abs(motion[:, rotation]) > MAX_ROTATION
+    if wild.any():
+        k, col = np.argwhere(wild)[0]
+        column = np.flatnonzero(rotation)[col]
+        owner = np.repeat(np.arange(len(names)), [len(cs) for cs in channels])[column]
+        channel = [c for cs in channels for c in cs][column]
+        raise InputError(f"frame {k}, {names[owner]} {channel}: {motion[k, column]:g}° is not a "
+                         f"plausible rotation (beyond ±{MAX_ROTATION:g}°)", source=source,
+                         field="MOTION")
 
 
 def _numbers(row: str) -> bool:

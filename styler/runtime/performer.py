@@ -354,12 +354,18 @@ class Performer:
                                           and 0 <= intensity <= MAX_INTENSITY):
             raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
                              field="intensity")
-        self.library.gesture(gesture)  # unknown names raise here, listing the valid ones
+        try:  # unknown names raise here, listing the valid ones; a file's, naming it
+            self.library.gesture(gesture)
+        except InputError as e:
+            raise e.at(field="gesture") from None
         mood = self._mood
         spec, scale = (emotion, 1.0) if emotion is not None else (mood.spec, mood.intensity)
         if spec is not None:  # a mood-styled one: as the mood is now
-            check_intensity(self.library.blend(spec).scaled(scale),
-                            1.0 if intensity is None else intensity)
+            try:
+                styling = self.library.blend(spec)
+            except InputError as e:
+                raise e.at(field="emotion") from None
+            check_intensity(styling.scaled(scale), 1.0 if intensity is None else intensity)
         self._ensure_accepting()
         handle = Performance(gesture, emotion or "", 1.0 if intensity is None else intensity,
                              when, float(blend))
