@@ -187,6 +187,19 @@ def test_an_output_that_is_an_input_is_refused_and_left_as_it_was(tmp_path, no_w
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
+def test_a_log_named_over_another_file_is_refused_and_leaves_it(tmp_path, serial_port, no_work,
+                                                                capsys):
+    """`--log` written line by line as the arm moves: over a trajectory it would destroy it."""
+    mine = tmp_path / "mine.csv"
+    mine.write_text("time,sternum_flex\n0,0\n")
+    for argv in (["play", "angry", "knock", "--hw", "--port", serial_port, "--log", mine],
+                 ["serve", "--sim", "--log", mine], ["fake-bus", "--log", mine]):
+        code, stdout, err = run(argv, capsys)
+        assert code == 2 and err.count("\n") == 1, (argv, err)
+        assert f"--log: {mine}: exists and is not a log" in err, (argv, err)
+    assert mine.read_text() == "time,sternum_flex\n0,0\n"
+
+
 def test_hw_header_prints_only_once_the_bus_streams(monkeypatch, capsys, tmp_path):
     from hw.bus import BusError
     from hw.stream import Progress

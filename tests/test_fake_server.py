@@ -75,8 +75,8 @@ def test_main_rejects_bad_arguments(capsys):
     assert server_module.main(["--baud", "4500000"]) == 2  # a servo rate the SDK refuses
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 5 and all(line.startswith("styler: ") for line in err)  # as every command
-    assert err[-2].startswith("styler: --baud: 0 is not one of ")
-    assert err[-1] == ("styler: --baud: 4500000 is not one of 9600, 57600, 115200, "
+    assert err[-2].startswith("styler: error: --baud: 0 is not one of ")
+    assert err[-1] == ("styler: error: --baud: 4500000 is not one of 9600, 57600, 115200, "
                        "1000000, 2000000, 3000000, 4000000")
 
 

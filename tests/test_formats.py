@@ -261,3 +261,20 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path):
         write_atomic(target, explode)
     assert target.read_text() == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["out.csv"]
+
+
+def test_a_log_overwrites_a_log_but_no_other_file(tmp_path):
+    from styler.motion.files import check_log
+
+    (tmp_path / "old.jsonl").write_text('{"cycle": 0, "tick": 0}\n{"cycle": 1, "tick": 1}\n')
+    (tmp_path / "empty.jsonl").write_text("")
+    assert check_log(tmp_path / "old.jsonl") == tmp_path / "old.jsonl"
+    assert check_log(tmp_path / "empty.jsonl") and check_log(tmp_path / "new.jsonl")
+    write_trajectory(swing(), tmp_path / "mine.csv")
+    write_trajectory(swing(), tmp_path / "mine.json")  # one JSON object, but a document
+    (tmp_path / "notes.txt").write_text("my notes\n")
+    for name in ("mine.csv", "mine.json", "notes.txt"):
+        before = (tmp_path / name).read_bytes()
+        with pytest.raises(InputError, match="exists and is not a log: not overwritten") as e:
+            check_log(tmp_path / name)
+        assert e.value.source == "--log" and (tmp_path / name).read_bytes() == before

@@ -30,6 +30,7 @@ from hw.fake.bus import FakeBus, describe
 from hw.fake.faults import parse_faults
 from hw.realtime import ask_realtime
 from styler.errors import InputError
+from styler.motion.files import check_log
 
 BITS_PER_BYTE = 10
 """8N1 framing: start bit, 8 data bits, stop bit."""
@@ -210,15 +211,17 @@ def main(argv: list[str] | None = None) -> int:
         bus = FakeBus(config, ids, baud=config.bus.baud if args.baud is None else args.baud,
                       faults=faults, start=0.0,
                       seed=args.seed)
+        if args.log:
+            check_log(args.log)
         log = open(args.log, "w", encoding="utf-8") if args.log else None  # noqa: SIM115
     except _ArgumentError as e:
         print(f"styler: error: {e}", file=sys.stderr)
         return 2
     except InputError as e:
-        print(f"styler: {e.message}", file=sys.stderr)
+        print(f"styler: error: {e.message}", file=sys.stderr)
         return 2
     except OSError as e:
-        print(f"styler: {args.log}: {e.strerror or e}", file=sys.stderr)
+        print(f"styler: error: {args.log}: {e.strerror or e}", file=sys.stderr)
         return 2
 
     server = Server(bus, log, t0)

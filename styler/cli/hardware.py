@@ -21,7 +21,7 @@ from hw.stream import Progress, Refused, StreamResult
 from styler.errors import InputError
 from styler.library.prepare import Prepared
 from styler.library.repair import format_repair
-from styler.motion.files import check_output
+from styler.motion.files import check_log
 from styler.physics.check import format_report
 from styler.robot.arm import JOINTS
 from styler.runtime import play
@@ -119,7 +119,7 @@ def check_hw_options(port: str | None, baud: int | None = None, config: str | No
                          "yourself to the dialout group)", source=where)
     check_free(path)
     if log is not None:
-        check_output(log, "--log")
+        check_log(log, "--log")
     return path
 
 

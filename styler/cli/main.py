@@ -637,7 +637,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
                          field="serve")
     if args.sim:  # as play: an option of the arm's is refused in simulation, not ignored
         _only_with(args, SERVE_HW_ONLY, "--hw")
-    _output(args.log, "--log")
+    if args.log is not None:
+        from styler.motion.files import check_log
+
+        check_log(args.log)
     return serve(sim=args.sim, port=args.port, config=args.config, baud=args.baud,
                  rate=args.rate, http_host=args.http_host, http_port=args.http_port,
                  log=args.log, idle=not args.no_idle,

@@ -58,6 +58,25 @@ def check_output(path: str | Path, option: str | None = None) -> Path:
     return p
 
 
+def check_log(path: str | Path, option: str = "--log") -> Path:
+    """`check_output` for a log that is written line by line as it runs: a file already there
+    is overwritten only if it is a log (JSON lines of objects, not a styler document), so a
+    mistyped `--log` does not destroy a trajectory or another file."""
+    p = check_output(path, option)
+    if p.is_file() and p.stat().st_size:
+        with open(p, "rb") as f:
+            first = f.readline(65536)
+        try:
+            line = json.loads(first)
+            log = isinstance(line, dict) and "format" not in line
+        except ValueError:
+            log = False
+        if not log:
+            raise InputError("exists and is not a log: not overwritten (remove it, or name "
+                             "another file)", source=option, field=str(path))
+    return p
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
     """A temporary file beside `path` for the block to write, renamed onto `path` when it ends
