@@ -102,6 +102,8 @@ def bad_options(tmp: Path, port: str):
         (["servos", "scan", "--port", port, "--baud", "0"], "--baud", "0 is not one"),
         (["play", "angry", "knock", "--hw", "--port", port, "--rate", "100",
           "--control-rate", "50"], "--rate", "--control-rate by another name"),
+        (["play", "angry", "knock", "--hw", "--port", port, "--rat", "100",
+          "--control-r=50"], "--rate", "--control-rate by another name"),  # abbreviated too
         (["matrix", "--workers", "0"], "--workers", "must be 1 to"),
         (["matrix", "--workers", "100000"], "--workers", "(4 per core), got 100000"),
         (["matrix", "-o", tmp / "library.txt"], "-o", "cannot write .txt; use .md"),

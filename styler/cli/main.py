@@ -488,8 +488,7 @@ def cmd_play(args: argparse.Namespace) -> int:
                          field="play")
     # every option is checked here, before anything is styled, checked or simulated
     _only_with(args, SIM_ONLY if args.hw else HW_ONLY, "--sim" if args.hw else "--hw")
-    given = {a.partition("=")[0] for a in args.argv}
-    if args.hw and {"--rate", "--control-rate"} <= given:  # one option by two names
+    if args.hw and {"--rate", "--control-rate"} <= getattr(args, "rate_names", set()):
         raise InputError("is --control-rate by another name: give one of them", source="--rate")
     limits = _limits(args)
     if args.hw:  # style and check here, stream in hw/ (it refuses what failed the check)
@@ -842,7 +841,8 @@ def build_parser() -> argparse.ArgumentParser:
     hw.add_argument("--port", default=None, help="serial port (default: the configuration's)")
     hw.add_argument("--baud", type=int, default=None, help="bit/s (default: the configuration's)")
     hw.add_argument("--rate", dest="control_rate", metavar="HZ", type=float,
-                    default=argparse.SUPPRESS, help="the same as --control-rate")
+                    default=argparse.SUPPRESS, action=_RateName,
+                    help="the same as --control-rate")
     hw.add_argument("--config", default=None, help="arm configuration TOML (default "
                     "hw/arm9.toml)")
     hw.add_argument("--log", default=None, help="write what was commanded and read, one JSON "
@@ -882,10 +882,20 @@ def _add_serve_command(command) -> None:
                     "hw/arm9.toml)")
 
 
+class _RateName(argparse.Action):
+    """Stores the goal rate and which of its names gave it (`rate_names`): `play --hw` takes
+    `--rate` for `--control-rate`, and refuses both at once (the last would silently win),
+    however abbreviated (argparse passes the full name)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.rate_names = getattr(namespace, "rate_names", set()) | {option_string}
+
+
 def _add_check_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fix", action="store_true",
                    help="repair an infeasible motion: smallest slow-down, else lower intensity")
-    p.add_argument("--control-rate", type=float, default=100.0,
+    p.add_argument("--control-rate", type=float, default=100.0, action=_RateName,
                    help="goal rate of the servos, Hz (default 100)")
     p.add_argument("--derate", type=float, default=0.8,
                    help="fraction of the servo's torque band usable for peaks (default 0.8)")
