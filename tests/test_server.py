@@ -446,6 +446,22 @@ def test_a_signal_stops_serving_and_the_arm_holds(fake, tmp_path, gestures, sig,
     assert_still(bus, IDS)
 
 
+def test_a_shutdown_sends_the_last_events_before_the_websocket_closes(tmp_path, gestures):
+    """Ctrl-C while a gesture plays: a client on /events learns that it was cancelled and
+    that the arm stopped, before the server closes the socket."""
+    server = Server(tmp_path, "--sim")
+    try:
+        handle = playing(server, gesture=gestures["nod"], emotion="neutral")
+        mark = server.events.mark()
+        server.proc.send_signal(signal.SIGINT)
+        cancelled = server.events.wait(mark, event="cancelled", id=handle["id"])
+        assert cancelled["reason"] == "the server is shutting down"
+        assert server.events.wait(mark, event="stopped")
+    finally:
+        code, out, err = server.finish(signal.SIGINT)
+    assert code == 130 and "stopped smoothly" in out.splitlines()[-1], err
+
+
 def test_a_killed_server_leaves_the_servos_stopped_by_their_watchdog(fake, tmp_path, gestures):
     bus = rested(fake())
     server = Server(tmp_path, "--hw", "--port", bus.path)

@@ -210,6 +210,8 @@ class Performer:
         self._idle_paused = False
         self._subscribers: list[queue.SimpleQueue] = []
         self._events: queue.SimpleQueue = queue.SimpleQueue()
+        self._emitted = self._dispatched = 0  # events made, and handed to the subscribers
+        self._emit_lock = threading.Lock()
         self._wake = threading.Event()
         self._running = False
         self._closed = False  # the event dispatcher runs until close()
@@ -523,9 +525,10 @@ class Performer:
                 return self._answered[1]
         return "safe state unknown: the control loop did not answer"
 
-    def subscribe(self) -> queue.SimpleQueue:
-        """A queue that receives every event from now on (dicts)."""
-        q: queue.SimpleQueue = queue.SimpleQueue()
+    def subscribe(self, q: Any = None) -> queue.SimpleQueue:
+        """A queue that receives every event from now on (dicts): a new one, or `q` (anything
+        with `put`)."""
+        q = queue.SimpleQueue() if q is None else q
         with self._lock:
             self._subscribers.append(q)
         return q
@@ -1365,7 +1368,14 @@ class Performer:
         # positional-only: a fault event carries a "kind" of its own
         event = {"event": kind, "id": handle.id if handle else None, "t": round(self.now, 4),
                  **extra}
+        with self._emit_lock:
+            self._emitted += 1
         self._events.put(event)
+
+    def delivered(self) -> bool:
+        """Whether every event so far is in every subscriber's queue (the dispatcher hands
+        them over on a thread of its own)."""
+        return self._dispatched >= self._emitted
 
     def _dispatch(self) -> None:
         """Hands events to the subscribers off the loop's thread."""
@@ -1378,6 +1388,7 @@ class Performer:
                 subscribers = list(self._subscribers)
             for q in subscribers:
                 q.put(event)
+            self._dispatched += 1
 
 
 def markers(motion: Trajectory) -> list[tuple[str, float]]:

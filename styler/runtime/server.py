@@ -26,10 +26,12 @@ import contextlib
 import ipaddress
 import json
 import math
+import queue
 import signal
 import socket
 import sys
 import threading
+import time
 from typing import Any, Literal, TextIO
 
 import numpy as np
@@ -47,6 +49,8 @@ from styler.runtime.performance import WHEN, Performance
 from styler.runtime.performer import Performer
 
 HOST, PORT = "127.0.0.1", 8765
+DRAIN_WAIT = 1.0
+"""s a shutdown waits, after the arm has stopped, for the WebSockets to send the last events."""
 
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
@@ -216,9 +220,12 @@ def create_app(performer: Performer) -> FastAPI:
     def estop() -> JSONResponse:
         return _reply({"safe_state": performer.estop(), **performer.state()})
 
+    app.state.feeds = feeds = set()
+
     @app.websocket("/events")
     async def events(ws: WebSocket) -> None:
-        q = performer.subscribe()  # before the handshake ends: no event after it is missed
+        q = performer.subscribe(_Feed())  # before the handshake ends: no event is missed
+        feeds.add(q)
         ready: asyncio.Queue[dict] = asyncio.Queue()
         threading.Thread(target=_pump, args=(q, asyncio.get_running_loop(), ready),
                          daemon=True, name="events-pump").start()
@@ -233,9 +240,11 @@ def create_app(performer: Performer) -> FastAPI:
                     event.cancel()
                     break
                 await ws.send_text(json.dumps(clean(event.result())))
+                q.sent += 1
         except (WebSocketDisconnect, RuntimeError, OSError):  # the client left as we sent
             pass
         finally:
+            feeds.discard(q)
             performer.unsubscribe(q)
             q.put(None)  # ends the pump
             if gone is not None:
@@ -245,6 +254,27 @@ def create_app(performer: Performer) -> FastAPI:
 
     app.include_router(studio_routes(performer))
     return app
+
+
+class _Feed:
+    """A WebSocket's queue of events, counting those put in and those sent on, so that a
+    shutdown can wait until the last ones have left (`idle`)."""
+
+    def __init__(self) -> None:
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self.put_in = self.sent = 0
+
+    def put(self, event: dict | None) -> None:
+        if event is not None:
+            self.put_in += 1
+        self._q.put(event)
+
+    def get(self) -> dict | None:
+        return self._q.get()
+
+    def idle(self) -> bool:
+        """Every event put in has been sent."""
+        return self.sent >= self.put_in
 
 
 def _pump(q, loop: asyncio.AbstractEventLoop, ready: asyncio.Queue) -> None:
@@ -301,18 +331,35 @@ def listen(host: str, port: int, allow_remote: bool = False) -> socket.socket:
 
 
 class _Server(uvicorn.Server):
-    """uvicorn's server, remembering the first signal that asked it to stop; from then on its
-    performer takes no new gesture or mood (a request still in flight gets a 503)."""
+    """uvicorn's server, remembering the first signal that asked it to stop. From then on its
+    performer takes no new gesture or mood (a request still in flight gets a 503), and the arm
+    is stopped and put in its safe state *before* the server closes its connections, so that
+    every WebSocket gets the last events (`cancelled`, `stopped`); a second signal closes at
+    once."""
 
     signal: int | None = None
     performer: Performer | None = None
+    feeds: set[_Feed] | None = None
+    final = ""  # the performer's settle(), once made
 
     def handle_exit(self, sig: int, frame) -> None:
-        if self.signal is None:
+        first = self.signal is None
+        if first:
             self.signal = sig
-        if self.performer is not None:
+        if first and self.performer is not None:
             self.performer.refuse_new("the server is shutting down")
+            threading.Thread(target=self._settle_then_exit, args=(sig,), daemon=True,
+                             name="serve-settle").start()
+            return
         super().handle_exit(sig, frame)
+
+    def _settle_then_exit(self, sig: int) -> None:
+        self.final = self.performer.settle("the server is shutting down")
+        deadline = time.monotonic() + DRAIN_WAIT
+        while time.monotonic() < deadline and not (
+                self.performer.delivered() and all(f.idle() for f in list(self.feeds or ()))):
+            time.sleep(0.01)
+        super().handle_exit(sig, None)
 
 
 def serve(performer: Performer, host: str = HOST, port: int = PORT, *,
@@ -328,10 +375,12 @@ def serve(performer: Performer, host: str = HOST, port: int = PORT, *,
     if not is_loopback(host):
         print(f"styler serve: warning: listening on {host}:{port}, beyond this machine: "
               "anyone who can reach it can move the arm", file=err, flush=True)
-    config = uvicorn.Config(create_app(performer), log_level="warning", access_log=False,
+    app = create_app(performer)
+    config = uvicorn.Config(app, log_level="warning", access_log=False,
                             timeout_graceful_shutdown=2, lifespan="off")
     server = _Server(config)
     server.performer = performer
+    server.feeds = app.state.feeds
     # from now on a signal stops the server, even one that comes before it runs (uvicorn
     # installs its own while it runs, then restores these and raises the signal again)
     previous = {s: signal.signal(s, server.handle_exit) for s in (signal.SIGINT, signal.SIGTERM)}
@@ -351,7 +400,7 @@ def serve(performer: Performer, host: str = HOST, port: int = PORT, *,
         try:
             server.run(sockets=[sock])
         finally:
-            final = performer.settle("the server is shutting down")
+            final = server.final or performer.settle("the server is shutting down")
             performer.unsubscribe(faults)
             faults.put(None)
             performer.close()
