@@ -197,7 +197,7 @@ def test_a_log_named_over_another_file_is_refused_and_leaves_it(tmp_path, serial
     for argv in (["play", "angry", "knock", "--hw", "--port", serial_port, "--log", mine],
                  ["serve", "--sim", "--log", mine], ["fake-bus", "--log", mine]):
         code, stdout, err = run(argv, capsys)
-        assert code == 2 and err.count("\n") == 1, (argv, err)
+        assert code == 2 and err.count("\n") == 1 and stdout == "", (argv, err)
         assert f"--log: {mine}: exists and is not a log" in err, (argv, err)
     assert mine.read_text() == "time,sternum_flex\n0,0\n"
 

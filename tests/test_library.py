@@ -2,6 +2,7 @@
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -253,6 +254,32 @@ def test_the_matrix_workers_leave_ctrl_c_to_the_parent(tmp_path, monkeypatch):
     finally:
         signal.signal(signal.SIGINT, before)
     assert set(log.read_text().split()) == {"True"} and len(log.read_text().split()) == len(cells)
+
+
+def test_sigterm_to_a_running_matrix_ends_it_in_one_line(tmp_path):
+    """SIGTERM to the `styler matrix` process alone (not its group): it ends its pool and
+    says so; its workers used to outlive it and each print a traceback (a broken pipe)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "styler.cli", "matrix", "--workers", "2",
+                             "-o", str(tmp_path / "m.md")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    deadline = time.monotonic() + 120
+    while len(children.read_text().split()) < 2:  # its workers exist: cells are being made
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    workers = [int(p) for p in children.read_text().split()]
+    proc.send_signal(signal.SIGTERM)
+    err = proc.communicate(timeout=120)[1]
+    assert proc.returncode == 143 and err == "styler: terminated (SIGTERM)\n", err
+    assert not (tmp_path / "m.md").exists()
+    for pid in workers:  # gone (or a zombie nobody waits for), not computing on
+        stat = Path(f"/proc/{pid}/stat")
+        assert not stat.exists() or stat.read_text().split(")")[1].split()[0] == "Z"
 
 
 def test_only_regular_files_are_read_as_gestures_or_emotions(tmp_path):

@@ -12,7 +12,9 @@ import json
 import math
 import os
 import re
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
@@ -906,21 +908,39 @@ def _add_check_args(p: argparse.ArgumentParser) -> None:
                    "anyway before streaming)")
 
 
+class _Terminated(Exception):
+    """SIGTERM, raised where the command is, as Ctrl-C raises KeyboardInterrupt."""
+
+
+def _terminate(signum, frame) -> None:
+    raise _Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `styler` console script."""
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line
+    # SIGTERM ends a command as Ctrl-C does (a matrix's pool ends its workers); play --hw and
+    # serve put in their own while the arm moves
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         return _run([a for a in argv if a != "--debug"], debug)
     except KeyboardInterrupt:  # also while the modules load and the options are parsed
         print("styler: interrupted", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("styler: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except RuntimeError as e:  # MuJoCo refuses its own import on a MUJOCO_GL it does not know
         if debug or "MUJOCO_GL" not in str(e):
             raise
         print(f"styler: error: MUJOCO_GL={os.environ.get('MUJOCO_GL', '')}: not an OpenGL "
               "backend MuJoCo knows; use egl, osmesa or glfw, or leave it unset", file=sys.stderr)
         return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _run(argv: list[str], debug: bool) -> int:

@@ -64,8 +64,10 @@ def _cell(job: tuple[int, tuple[str, str, float, Library]]) -> tuple[int, Cell]:
 
 def _worker() -> None:
     """A pool worker leaves Ctrl-C to the parent, which ends the pool (a terminal sends
-    SIGINT to every process of the group: each worker printed its own traceback)."""
+    SIGINT to every process of the group: each worker printed its own traceback), and dies
+    quietly of SIGTERM, the pool's way of ending it, whatever handler the parent has."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def matrix(library: Library | None = None, intensities: Sequence[float] = INTENSITIES, *,
