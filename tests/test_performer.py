@@ -1024,3 +1024,22 @@ def test_a_file_that_ends_moving_comes_to_rest_without_a_jump(tmp_path):
     v = np.diff(goal, axis=0) / (np.diff(ticks)[:, None] * dt)
     assert np.abs(v).max() > 1.5  # it did move fast
     assert np.abs(np.diff(v, axis=0) / dt).max() < 80.0  # rad/s²
+
+
+def test_the_measured_velocity_sees_through_the_servos_quantisation():
+    """Readings of a joint turning at 0.5 rad/s, quantised to the servos' 4096 ticks a turn
+    and 1 tick of noise: a one-tick difference would be off by up to 0.46 rad/s."""
+    from styler.runtime.performer import SPEED_WINDOW, Speedometer
+
+    rate, step = 100.0, 2 * np.pi / 4096
+    rng = np.random.default_rng(7)
+    speedometer = Speedometer(rate)
+    errors = []
+    for tick in range(300):
+        true = 0.5 * tick / rate
+        read = np.full(9, (np.round(true / step) + rng.integers(-1, 2)) * step)
+        v = speedometer.read(tick, read)
+        if tick > SPEED_WINDOW * rate:
+            errors.append(np.abs(v - 0.5).max())
+    assert max(errors) < 0.1  # rad/s
+    assert np.all(speedometer.read(300, np.full(9, np.nan)) == 0.0)  # a reading lost: no speed

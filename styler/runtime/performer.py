@@ -67,6 +67,9 @@ HORIZON = 0.6
 STOP_TIME = 0.5
 """s of a smooth stop's deceleration."""
 
+SPEED_WINDOW = 0.05
+"""s over which `state()`'s measured velocity is taken (see `Speedometer`)."""
+
 STOP_WAIT = 2.0
 """s `settle` waits for the smooth stop to be reported before it applies the safe state."""
 
@@ -222,6 +225,7 @@ class Performer:
         self._final = ""  # close's sentence, said again by a second close
         self._pose = np.full(len(JOINTS), np.nan)
         self._velocity = np.zeros(len(JOINTS))
+        self._speedometer = Speedometer(self.rate)
         # per-joint heat (styler.physics.heat) the next check starts from: the arm has rested
         # unpowered, so cold; then the end of each committed segment (an interim estimate)
         self._heat = np.zeros(len(JOINTS))
@@ -1254,9 +1258,7 @@ class Performer:
             if len(report) > 4:
                 self.health = report[4]
             with self._lock:
-                self._velocity = (pose - last[1]) * self.rate / max(tick - last[0], 1) \
-                    if last is not None and np.all(np.isfinite(last[1])) \
-                    else np.zeros_like(pose)
+                self._velocity = self._speedometer.read(tick, pose)
                 for handle, event in self._due(tick):
                     self._on_event(handle, event)
                 if self._written < tick + WINDOW // 2:
@@ -1389,6 +1391,28 @@ class Performer:
             for q in subscribers:
                 q.put(event)
             self._dispatched += 1
+
+
+class Speedometer:
+    """The measured velocity of the arm from the positions read each tick: the change over
+    the last SPEED_WINDOW s (a one-tick difference of servo readings quantised to 0.088° is
+    noise of ±0.15 rad/s at 100 Hz; over 50 ms, ±0.03 rad/s, 25 ms late)."""
+
+    def __init__(self, rate: float, window: float = SPEED_WINDOW):
+        self.rate = rate
+        self._readings: deque[tuple[int, np.ndarray]] = deque(
+            maxlen=max(2, round(window * rate) + 1))
+
+    def read(self, tick: int, pose: np.ndarray) -> np.ndarray:
+        """The velocity (rad/s) with the pose read at `tick` (0 until two readings)."""
+        if not np.all(np.isfinite(pose)):
+            self._readings.clear()
+            return np.zeros_like(pose)
+        self._readings.append((tick, pose))
+        first, then = self._readings[0]
+        if tick <= first:
+            return np.zeros_like(pose)
+        return (pose - then) * self.rate / (tick - first)
 
 
 def markers(motion: Trajectory) -> list[tuple[str, float]]:
