@@ -11,8 +11,10 @@ __all__ = [
     "JOINTS",
     "SERVOS",
     "Arm",
+    "Infeasible",
     "InputError",
     "Library",
+    "Prepared",
     "Servo",
     "Trajectory",
     "__version__",
@@ -23,7 +25,8 @@ __all__ = [
 _LAZY = {"CATEGORIES": "styler.robot.arm", "JOINTS": "styler.robot.arm", "Arm": "styler.robot.arm",
          "load_arm": "styler.robot.arm", "SERVOS": "styler.robot.servos",
          "Servo": "styler.robot.servos", "Trajectory": "styler.motion.trajectory",
-         "Library": "styler.library"}
+         "Library": "styler.library", "Prepared": "styler.library.prepare",
+         "Infeasible": "styler.library.prepare"}
 """Where each public name lives: imported on first use, so that `import styler` (and the
 command line's start) loads neither MuJoCo nor the library until a name is needed."""
 

@@ -111,6 +111,14 @@ def test_bad_json(tmp_path):
         trajectory_from_dict(json.loads(json.dumps(bad)), "x.json")
 
 
+def test_a_path_or_trajectory_of_the_wrong_kind_is_named(tmp_path):
+    with pytest.raises(InputError, match="path: must be a file path, not 123"):
+        read_trajectory(123)
+    with pytest.raises(InputError, match="traj: must be a Trajectory, not dict"):
+        write_trajectory(trajectory_to_dict(swing()), tmp_path / "t.json")
+    assert not (tmp_path / "t.json").exists()
+
+
 def test_binary_file_is_named_not_a_traceback(tmp_path):
     for name in ("bin.csv", "bin.json"):
         (tmp_path / name).write_bytes(b"\xff\xfetime\n")

@@ -44,6 +44,9 @@ def test_style_check_play_by_name():
     assert sim.qpos.shape[1] == 9
     with pytest.raises(Infeasible):
         play(lib.check("knock", "excited", 2.0), backend="sim")
+    import styler
+
+    assert styler.Infeasible is Infeasible and isinstance(prepared, styler.Prepared)
     with pytest.raises(InputError, match="backend"):
         play(prepared, backend="cloud")
 

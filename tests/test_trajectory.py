@@ -23,6 +23,7 @@ def test_immutable():
         ([0.0, 1.0, 1.0], np.zeros((3, 9)), "times"),
         ([0.0, 2.0, 1.0], np.zeros((3, 9)), "times"),
         ([0.0], np.zeros((1, 9)), "times"),
+        ([[0.0, 1.0]], np.zeros((1, 9)), "times"),  # a row of times, not a list
         ([0.0, 1.0], np.zeros((2, 8)), "positions"),
         ([0.0, np.nan], np.zeros((2, 9)), "times"),
         ([0.0, 1.0, np.inf], np.zeros((3, 9)), "times"),  # increasing, yet not a time

@@ -26,9 +26,14 @@ from typing import Any
 import numpy as np
 
 from styler.errors import InputError
-from styler.motion.numbers import not_a_number
+from styler.motion.numbers import kind, not_a_number
 from styler.motion.trajectory import Trajectory
 from styler.robot.arm import JOINTS
+
+__all__ = ["TRAJECTORY_FORMAT", "VERSION", "atomic_path", "check_log", "check_output",
+           "file_mode", "read_document", "read_text", "read_trajectory", "required",
+           "sha256_file", "trajectory_from_csv", "trajectory_from_dict", "trajectory_to_csv",
+           "trajectory_to_dict", "write_atomic", "write_trajectory"]
 
 TRAJECTORY_FORMAT = "styler.trajectory"
 VERSION = 1
@@ -276,9 +281,15 @@ def trajectory_from_csv(text: str, source: str = "") -> Trajectory:
         raise e.at(source) from None
 
 
+def _path(path: Any, what: str) -> Path:
+    if not isinstance(path, str | os.PathLike):
+        raise InputError(f"must be a file path, not {kind(path)}", field=what)
+    return Path(path)
+
+
 def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
     """Read a trajectory from .json, .csv or .bvh (retargeted onto the arm)."""
-    path = Path(path)
+    path = _path(path, "path")
     suffix = path.suffix.lower()
     if not path.exists():
         raise InputError("file not found", source=str(path))
@@ -298,7 +309,9 @@ def read_trajectory(path: str | Path, side: str = "right") -> Trajectory:
 
 def write_trajectory(traj: Trajectory, path: str | Path) -> Path:
     """Write a trajectory; the extension (.json or .csv) picks the format."""
-    path = Path(path)
+    if not isinstance(traj, Trajectory):
+        raise InputError(f"must be a Trajectory, not {type(traj).__name__}", field="traj")
+    path = _path(path, "path")
     suffix = path.suffix.lower()
     if suffix == ".json":
         return write_atomic(path, json.dumps(trajectory_to_dict(traj), indent=1) + "\n")

@@ -128,7 +128,10 @@ class Trajectory:
         positions = _frozen(self.positions)
         if tuple(self.joints) != JOINTS:
             raise InputError(f"joints must be {', '.join(JOINTS)} in this order", field="joints")
-        if times.ndim != 1 or len(times) < 2:
+        if times.ndim != 1:
+            raise InputError(f"must be a list of times (one dimension), got shape "
+                             f"{times.shape}", field="times")
+        if len(times) < 2:
             raise InputError("need at least 2 time stamps", field="times")
         if positions.shape != (len(times), len(JOINTS)):
             raise InputError(
