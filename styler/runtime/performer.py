@@ -400,7 +400,7 @@ class Performer:
         with self._lock:
             if not self._accept(handle, prepared):
                 return handle
-            if when == "if_idle" and (self._playing is not None or self._waiting()
+            if when == "if_idle" and (self._playing is not None or self._pending
                                       or self._on_its_way()):  # the arm moves for it
                 self._refuse(handle, "busy", "something is playing (when=if_idle)")
                 return handle
