@@ -454,9 +454,10 @@ class Performer:
 
     def set_mood(self, emotion: str | None, intensity: float = 1.0, ramp: float = 1.0,
                  restyle: str = "next") -> Mood:
-        """Set the standing emotion (None: neutral). It ramps in over `ramp` s for the idle
-        motion and applies to the next gesture without its own emotion; `restyle="now"` also
-        re-styles the rest of a playing mood-styled gesture."""
+        """Set the standing emotion (None: neutral). It ramps in over `ramp` s: the idle
+        motion follows it, and a gesture without its own emotion takes it as it stands when
+        the gesture starts; `restyle="now"` also re-styles the rest of a playing mood-styled
+        gesture, with the mood as it stands then."""
         self._ensure_accepting()
         if not (finite_number(intensity) and 0 <= intensity <= MAX_INTENSITY):
             raise InputError(f"must be 0 to {MAX_INTENSITY:g}, got {intensity!r}",
