@@ -36,7 +36,7 @@ from hw.config import ArmConfig, load_config
 from styler.errors import InputError
 from styler.motion.numbers import finite_number
 from styler.motion.trajectory import Trajectory
-from styler.motion.transition import at_rest, bridge
+from styler.motion.transition import at_rest, bridge, eased_to_rest
 from styler.physics import heat
 from styler.physics.check import CheckLimits, Report, check
 from styler.robot.arm import JOINTS, load_arm
@@ -641,9 +641,13 @@ def checked_trajectory(trajectory: Trajectory, rate: float, report: Report | Non
     """The trajectory to stream, or Refused. With `report` (the trajectory's own feasible check,
     e.g. `Prepared.report`) no second check runs unless it was made at another goal rate or
     without the simulation (no tracking check: `--no-sim`); without one the trajectory is
-    checked here, at this control rate."""
+    checked here, at this control rate. A trajectory that moves at an end is eased to rest
+    first (`eased_to_rest`, as `prepare` does), and that is what is checked and streamed."""
     if not isinstance(trajectory, Trajectory):
         raise TypeError(f"expected a Trajectory, got {type(trajectory).__name__}")
+    eased = eased_to_rest(trajectory)  # the servos hold still before and after it
+    if eased is not trajectory:  # it moved at an end: what is streamed is checked anew
+        trajectory, report = eased, None
     if report is not None and report.feasible and report.control_rate is not None \
             and abs(report.control_rate - rate) < 1e-9:
         return trajectory

@@ -26,7 +26,7 @@ from test_hw_bus import (
 
 from hw.bus import Bus
 from hw.config import default_config
-from hw.stream import Refused, play_hw, stream
+from hw.stream import Refused, checked_trajectory, play_hw, stream
 from styler.cli import main
 from styler.library.prepare import Infeasible, prepare
 from styler.motion.files import write_trajectory
@@ -268,3 +268,19 @@ def test_play_command_refuses_an_infeasible_motion_and_names_a_bad_port(tmp_path
     assert main(["play", "neutral", str(tmp_path / "fine.json"), "--hw", "--port", port]) == 2
     err = capsys.readouterr().err
     assert "no-such-port" in err and "cannot open the serial port" in err
+
+
+def test_a_trajectory_that_ends_moving_is_eased_to_rest_before_it_is_checked():
+    """Given straight to the hardware layer (not through prepare), a motion whose elbow still
+    moves at 1 rad/s at its end: what is checked and streamed comes to rest (the servos would
+    otherwise be stopped dead by the hold after it)."""
+    rest = load_arm().rest_pose()
+    t = np.linspace(0.0, 1.0, 101)
+    moving = rest + np.outer(0.5 * t**2, np.eye(len(JOINTS))[JOINTS.index("elbow_flex")])
+    motion = Trajectory(t, moving)
+    streamed = checked_trajectory(motion, RATE)
+    q, dt = streamed.positions, 1.0 / RATE
+    assert np.abs(3 * q[-1] - 4 * q[-2] + q[-3]).max() / (2 * dt) < 1e-6  # at rest
+    assert np.allclose(q[[0, -1]], moving[[0, -1]])
+    still = small_raise()  # at rest at both ends: streamed as given, with its own report
+    assert checked_trajectory(still, RATE, check(still)) is still
