@@ -1043,3 +1043,50 @@ def test_the_measured_velocity_sees_through_the_servos_quantisation():
             errors.append(np.abs(v - 0.5).max())
     assert max(errors) < 0.1  # rad/s
     assert np.all(speedometer.read(300, np.full(9, np.nan)) == 0.0)  # a reading lost: no speed
+
+
+def test_a_request_still_being_styled_when_the_performer_closes_is_cancelled(tmp_path):
+    """perform() past its checks, still styling, as close() begins: it must not cut in over
+    the final stop (the arm was left moving at 0.6 rad/s when the safe state came)."""
+    log = tmp_path / "goals.jsonl"
+    p = Performer(SimBackend(log=log), idle=False, prepare_ahead=False).start()
+    events = p.subscribe()
+    wave = p.perform("wave", "angry")
+    next_event(events, "started", wave.id)
+    inside, release, styled = threading.Event(), threading.Event(), p._styled
+
+    def held(handle, at):  # the request waits inside its styling
+        inside.set()
+        release.wait(WAIT)
+        return styled(handle, at)
+
+    p._styled = held
+    done: dict = {}
+    asking = threading.Thread(target=lambda: done.update(
+        cheer=p.perform("cheer", "excited", when="now")))
+    asking.start()
+    assert inside.wait(WAIT)
+    closing = threading.Thread(target=lambda: done.update(said=p.close()))
+    closing.start()
+    while not p._refusing:  # close has begun: the shutdown refuses new motion
+        time.sleep(0.01)
+    release.set()
+    asking.join(WAIT)
+    closing.join(WAIT)
+    assert done["cheer"].state == "cancelled" and done["said"].startswith("stopped smoothly")
+    ticks, q = goals(log)
+    v = np.diff(q, axis=0) * p.rate / np.diff(ticks)[:, None]
+    assert np.abs(v[-1]).max() < 0.01  # at rest when the safe state came
+
+
+def test_close_racing_an_estop_says_the_estops_state():
+    with Performer(SimBackend(), idle=False, prepare_ahead=False) as p:
+        p.perform("wave")
+        estop = threading.Thread(target=p.estop)
+        with p._answer:  # the estop is under way, its answer not yet in
+            estop.start()
+            while not p._estops:
+                p._answer.wait(0.01)
+        said = p.close()
+        estop.join(WAIT)
+    assert said.startswith("the performer had ended: emergency stop"), said

@@ -5,6 +5,7 @@ rest at its ends."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -165,3 +166,38 @@ def test_a_motion_at_rest_at_both_ends_is_not_eased():
     motion = Trajectory(t, q)
     assert np.abs(np.diff(q[:2], axis=0)).max() * RATE > REST_SPEED  # its first step is not 0
     assert eased_to_rest(motion) is motion  # yet it starts at rest, accelerating
+
+
+@pytest.mark.parametrize("frames", [2, 3, 4, 5, 10])
+def test_a_short_motion_moving_at_its_ends_is_eased_on_finer_frames(frames):
+    """Too few frames to fade over (a 3-frame file played a step of 1 rad/s): resampled by
+    its spline first, then at rest at both ends, its end poses kept."""
+    t = np.arange(frames) / RATE
+    q = np.outer(t, np.linspace(0.2, 1.0, 9))  # 1 rad/s on the fastest joint
+    eased = eased_to_rest(Trajectory(t, q))
+    e, dt = eased.positions, eased.times[1] - eased.times[0]
+    assert len(e) > frames and np.all(np.isfinite(e))
+    assert np.abs(-3 * e[0] + 4 * e[1] - e[2]).max() / (2 * dt) < 1e-9
+    assert np.abs(3 * e[-1] - 4 * e[-2] + e[-3]).max() / (2 * dt) < 1e-9
+    assert np.allclose(e[[0, -1]], q[[0, -1]])
+
+
+@pytest.mark.parametrize("last", [0.997, 0.988])
+def test_a_boundary_a_frame_from_the_end_does_not_make_the_fade_a_spike(last):
+    """A boundary 3 or 12 ms before the end: the fade passes it (0 width gave NaN, one frame
+    a spike of v·dt/2 in a frame)."""
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.outer(t, np.ones(9))  # 1 rad/s, moving at both ends
+    eased = eased_to_rest(Trajectory(t, q, boundaries=[0.5, last]))
+    assert np.all(np.isfinite(eased.positions))
+    assert np.abs(np.diff(eased.positions, 2, axis=0)).max() * RATE**2 < 6 * 1.0 / 0.04 + 1
+
+
+def test_an_eased_motion_stays_an_angle():
+    """A violent file (a 20 Hz swing): the fade may carry it far, but to an angle, which the
+    check then judges against the ranges, not to a value no file could hold."""
+    t = np.linspace(0.0, 1.0, 101)
+    q = np.zeros((101, 9))
+    q[:, 5] = 1.0 + 0.5 * np.sin(2 * np.pi * 20 * t)
+    eased = eased_to_rest(Trajectory(t, q))
+    assert np.abs(eased.positions).max() <= np.pi

@@ -29,6 +29,10 @@ EDGE = 0.01
 LONGEST = 30.0
 """Longest bridge, s: beyond it a speed limit is not met by waiting."""
 
+EASE_FRAMES = 21
+"""Fewest frames `eased_to_rest` works on (a shorter motion is resampled first), and the
+narrowest fade, in frames, is a fifth of them (a boundary nearer an end than that is passed)."""
+
 REST_SPEED = 0.02
 """rad/s: a motion whose first (last) step is slower than this on every joint is at rest."""
 
@@ -173,19 +177,28 @@ def eased_to_rest(motion: Trajectory, window: float = EASE) -> Trajectory:
     than `window` from an end stay as they were; a motion at rest at both ends is returned as
     is."""
     t, q = motion.times, motion.positions
-    if len(t) < 4:
-        return motion
     back = t[-1] - t[::-1]  # the end, read backwards, is a start
-    fast = [np.abs(_speed_at_start(t, q)).max() > REST_SPEED,
-            np.abs(_speed_at_start(back, q[::-1])).max() > REST_SPEED]
+    if len(t) < 3:  # two frames: a straight line, moving at both ends unless it stands still
+        fast = [bool(np.abs(np.diff(q, axis=0)).max() / motion.duration > REST_SPEED)] * 2
+    else:
+        fast = [np.abs(_speed_at_start(t, q)).max() > REST_SPEED,
+                np.abs(_speed_at_start(back, q[::-1])).max() > REST_SPEED]
     if not any(fast):
         return motion
+    if len(t) < EASE_FRAMES:  # too few frames to fade over: resampled (by its spline) first
+        times = np.linspace(t[0], t[-1], EASE_FRAMES)
+        motion = motion.replace(times=times, positions=motion.at(times))
+        t, q = motion.times, motion.positions
+        back = t[-1] - t[::-1]
     inner = motion.boundaries or ()
     span = min(window, 0.5 * motion.duration)
+    narrowest = (EASE_FRAMES // 5) * float(np.max(np.diff(t[:3])))
+    head = min(span, inner[0] - t[0]) if inner else span
+    tail = min(span, t[-1] - inner[-1]) if inner else span
     correction = np.zeros_like(q)
     if fast[0]:
-        correction += _start_eased(t, q, min(span, inner[0] - t[0]) if inner else span)
+        correction += _start_eased(t, q, max(head, min(narrowest, span)))
     if fast[1]:
-        width = min(span, t[-1] - inner[-1]) if inner else span
-        correction += _start_eased(back, q[::-1], width)[::-1]
-    return motion.replace(positions=q + correction)
+        correction += _start_eased(back, q[::-1], max(tail, min(narrowest, span)))[::-1]
+    # angles stay angles (as styling keeps them); the check refuses what leaves the ranges
+    return motion.replace(positions=np.clip(q + correction, -np.pi, np.pi))

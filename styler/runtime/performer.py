@@ -283,6 +283,10 @@ class Performer:
         ends cancelled with `reason`. Returns one sentence: how it stopped and the state the
         arm was left in (after an estop or a fault, the state that left)."""
         state = self.state()
+        if not state["running"] and self._estops and self._fault is None:
+            with self._answer:  # an estop under way: its answer, not "not started"
+                self._answer.wait_for(lambda: self._estopped_in is not None, ESTOP_WAIT)
+            state = self.state()
         if not state["running"]:
             if state["stopped_by"] == "estop":
                 return f"the performer had ended: emergency stop; {state['safe_state']}"
@@ -398,6 +402,10 @@ class Performer:
                 self._fail(handle, e)
             return handle
         with self._lock:
+            if self._refusing:  # a shutdown began while it was styled: nothing new moves
+                self._performances[handle.id] = handle
+                self._end(handle, "cancelled", self._refusing)
+                return handle
             if not self._accept(handle, prepared):
                 return handle
             if when == "if_idle" and (self._playing is not None or self._pending
@@ -519,6 +527,8 @@ class Performer:
             self._estopped_in = state
             self._stopped_by = by
             self._emit("stopped", None, state=state, emergency=by == "estop")
+        with self._answer:
+            self._answer.notify_all()
         return state
 
     def _estop_answer(self, number: int) -> str:
