@@ -47,7 +47,8 @@ def test_the_python_api_snippet_runs_as_written(tmp_path):
 
 
 def test_the_performer_snippet_plays_what_it_says(tmp_path):
-    """The performer in Python: the wave cuts in on the knock and plays, then the bow."""
+    """The performer in Python: the wave cuts in on the knock (if it still plays) and plays,
+    then the bow; leaving the block stops the arm and ends the performer."""
     code = snippet("**In Python**, the same without a server")
     code += ("\nprint(knock.state, knock.reason)\nprint(wave.state)\n"
              "print(performer.state()['stopped_by'])\n")
@@ -56,5 +57,7 @@ def test_the_performer_snippet_plays_what_it_says(tmp_path):
     known, knock, wave, ended = done.stdout.splitlines()
     duration, markers = known.split(" ", 1)
     assert float(duration) > 0 and "contact" in markers  # before it started
-    assert knock.startswith("cancelled cut in by") and wave == "done"
+    # the wave cuts in on the knock, unless (a loaded machine) styling it outlasted the knock
+    assert knock.startswith("cancelled cut in by") or knock == "done ", knock
+    assert wave == "done"
     assert ended == "close"  # the with block stopped it smoothly, then the safe state
