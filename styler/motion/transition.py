@@ -173,9 +173,10 @@ def _start_eased(t: np.ndarray, q: np.ndarray, width: float) -> np.ndarray:
 def eased_to_rest(motion: Trajectory, window: float = EASE) -> Trajectory:
     """`motion` starting and ending at rest: an end faster than REST_SPEED on some joint gets
     a correction that cancels its velocity and fades out (value, speed and acceleration)
-    within `window` s. The first and last pose, every period boundary and everything farther
-    than `window` from an end stay as they were; a motion at rest at both ends is returned as
-    is."""
+    within `window` s. The first and last pose, every period boundary (but one within a few
+    frames of an end, see EASE_FRAMES) and everything farther than `window` from an end stay
+    as they were; a motion at rest at both ends is returned as is, a very short one is
+    resampled first."""
     t, q = motion.times, motion.positions
     back = t[-1] - t[::-1]  # the end, read backwards, is a start
     if len(t) < 3:  # two frames: a straight line, moving at both ends unless it stands still
