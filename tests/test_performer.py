@@ -1068,7 +1068,9 @@ def test_a_request_still_being_styled_when_the_performer_closes_is_cancelled(tmp
     assert inside.wait(WAIT)
     closing = threading.Thread(target=lambda: done.update(said=p.close()))
     closing.start()
+    deadline = time.monotonic() + WAIT
     while not p._refusing:  # close has begun: the shutdown refuses new motion
+        assert time.monotonic() < deadline, "close did not begin"
         time.sleep(0.01)
     release.set()
     asking.join(WAIT)
@@ -1083,9 +1085,11 @@ def test_close_racing_an_estop_says_the_estops_state():
     with Performer(SimBackend(), idle=False, prepare_ahead=False) as p:
         p.perform("wave")
         estop = threading.Thread(target=p.estop)
+        deadline = time.monotonic() + WAIT
         with p._answer:  # the estop is under way, its answer not yet in
             estop.start()
             while not p._estops:
+                assert time.monotonic() < deadline, "the estop did not begin"
                 p._answer.wait(0.01)
         said = p.close()
         estop.join(WAIT)
