@@ -49,7 +49,7 @@ from styler.runtime.performance import WHEN, Performance
 from styler.runtime.performer import Performer
 
 HOST, PORT = "127.0.0.1", 8765
-DRAIN_WAIT = 1.0
+DRAIN_WAIT = 2.0
 """s a shutdown waits, after the arm has stopped, for the WebSockets to send the last events."""
 
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
