@@ -16,6 +16,7 @@ import numpy as np
 
 from hw import units
 from styler.errors import InputError
+from styler.motion.numbers import finite_number, is_integer
 from styler.robot.arm import JOINTS, load_arm
 from styler.robot.servos import SERVOS, TICKS_PER_TURN, Servo
 
@@ -172,7 +173,7 @@ def parse_config(doc: dict[str, Any], source: str) -> ArmConfig:
                                baud=baud)
 
     limit = safety.get("tracking_error_limit", 0.35)
-    if isinstance(limit, bool) or not isinstance(limit, int | float) or not 0 < limit < np.pi:
+    if not (finite_number(limit) and 0 < limit < np.pi):
         raise InputError("must be a number of radians in (0, π)", source=source,
                          field="safety.tracking_error_limit")
     watchdog = _int(safety.get("watchdog", 10), source, "safety.watchdog")
@@ -242,9 +243,9 @@ def _keys(table: dict, allowed: set[str], source: str, where: str, what: str = "
 
 
 def _int(value: Any, source: str, field: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
+    if not is_integer(value):
         raise InputError(f"must be an integer, got {value!r}", source=source, field=field)
-    return value
+    return int(value)
 
 
 def _str(value: Any, source: str, field: str) -> str:

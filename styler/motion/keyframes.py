@@ -63,7 +63,7 @@ from typing import Any
 import numpy as np
 
 from styler.errors import InputError
-from styler.motion.numbers import finite_number, kind
+from styler.motion.numbers import finite_number, is_integer, kind
 from styler.motion.trajectory import Trajectory, check_rate, frame_count
 from styler.robot.arm import JOINTS, Arm, load_arm
 
@@ -286,7 +286,7 @@ def _parse(data: Any, arm: Arm, source: str | None) -> GestureSpec:
         raise InputError(f"not a gesture file: format must be {FORMAT!r}, got {data['format']!r}",
                          field="format")
     version = data["version"]
-    if not _is_int(version) or version != VERSION:
+    if not is_integer(version) or version != VERSION:
         raise InputError(f"version {version!r} is not supported (this styler reads {VERSION})",
                          field="version")
     name = _text(data["name"], "name")
@@ -464,7 +464,5 @@ def _text(value: Any, where: str) -> str:
     return value
 
 
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 import math
-from numbers import Real
+from numbers import Integral, Real
 from typing import Any
 
 import numpy as np
@@ -17,6 +17,11 @@ import numpy as np
 def is_real(value: Any) -> bool:
     """A real number (NumPy's too; infinite and NaN included), not a bool."""
     return isinstance(value, Real) and not isinstance(value, bool | np.bool_)
+
+
+def is_integer(value: Any) -> bool:
+    """An integer (NumPy's too), not a bool."""
+    return isinstance(value, Integral) and not isinstance(value, bool | np.bool_)
 
 
 def finite_number(value: Any) -> bool:

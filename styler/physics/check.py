@@ -35,6 +35,7 @@ import numpy as np
 from scipy.interpolate import make_smoothing_spline
 
 from styler.errors import InputError
+from styler.motion.numbers import is_real
 from styler.motion.trajectory import Trajectory, check_rate
 from styler.physics import heat
 from styler.physics.sim import simulate
@@ -114,7 +115,7 @@ class CheckLimits:
                 continue
             if value is None and f.name in optional:
                 continue
-            if isinstance(value, bool) or not isinstance(value, int | float):
+            if not is_real(value):
                 raise InputError(f"must be a number, got {value!r}", field=f.name)
             if not math.isfinite(value):
                 raise InputError(f"must be finite, got {value:g}", field=f.name)

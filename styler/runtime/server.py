@@ -45,6 +45,7 @@ from starlette.websockets import WebSocketDisconnect
 
 from styler.errors import InputError
 from styler.library import Library
+from styler.motion.numbers import is_integer
 from styler.runtime.performance import WHEN, Performance
 from styler.runtime.performer import Performer
 
@@ -310,7 +311,7 @@ def listen(host: str, port: int, allow_remote: bool = False) -> socket.socket:
     """A bound, listening TCP socket; InputError for a host beyond this machine without
     `allow_remote`, a port beyond 0..65535 (0: any free one, which `serve` prints), or an
     address that cannot be had."""
-    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+    if not (is_integer(port) and 0 <= port <= 65535):
         raise InputError(f"must be 1 to 65535 (or 0: any free port), got {port!r}",
                          field="--http-port")
     if not is_loopback(host) and not allow_remote:
