@@ -912,7 +912,14 @@ class _Terminated(Exception):
     """SIGTERM, raised where the command is, as Ctrl-C raises KeyboardInterrupt."""
 
 
+_owner = 0  # the process whose command SIGTERM ends by _Terminated
+
+
 def _terminate(signum, frame) -> None:
+    if os.getpid() != _owner:  # a forked child (a pool's worker, as it starts): die quietly
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
     raise _Terminated
 
 
@@ -922,7 +929,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = "--debug" in argv  # accepted anywhere on the line
     # SIGTERM ends a command as Ctrl-C does (a matrix's pool ends its workers); play --hw and
     # serve put in their own while the arm moves
+    global _owner
     main_thread = threading.current_thread() is threading.main_thread()
+    _owner = os.getpid()
     previous = signal.signal(signal.SIGTERM, _terminate) if main_thread else None
     try:
         return _run([a for a in argv if a != "--debug"], debug)
